@@ -1,0 +1,12 @@
+# python prepare.py data=<source>  — builds ${paths.data_dir}/${data.name}/<split>/
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - data: sumo
+
+seed: 0
+# Worker processes for shard jobs (simulations, TFRecord files).
+num_workers: 2
+# Recompute shards that are already complete.
+overwrite: false

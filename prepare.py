@@ -1,0 +1,15 @@
+"""Build a prepared dataset: `python prepare.py data=sumo` (default) or `data=womd data.raw_dir=...`."""
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="prepare")
+def main(cfg: DictConfig) -> None:
+    from arma.data.prepare import run_prepare
+
+    run_prepare(cfg)
+
+
+if __name__ == "__main__":
+    main()
