@@ -1,0 +1,259 @@
+"""Cut a simulation into 91-frame windows and convert each chosen ego's surroundings into a Scene.
+
+Waymo conventions: box center (SUMO reports the front bumper, so the center is
+half a length back along the body axis), heading in radians counter-clockwise
+from +x (SUMO: navigational degrees, 0 = north, clockwise), velocity vector
+from speed and heading, sizes from the vehicle types.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from arma.data.codes import AgentType, SignalState
+from arma.data.scene import CURRENT_INDEX, HEADING, HEIGHT, LENGTH, NUM_STEPS, VX, VY, WIDTH, X, Y, Scene
+from arma.data.sumo.demand import VehicleType
+from arma.data.sumo.map_build import NetMap, signal_state_code
+from arma.data.sumo.simulate import SimLog
+
+# Ego maneuver categories, rarest first (the order breaks ties when balancing).
+MANEUVERS = ("u_turn", "turn_left", "turn_right", "lane_change_left", "lane_change_right", "stop_at_red",
+             "keep_lane")
+_STOP_SPEED = 0.3  # m/s: below this a vehicle counts as stopped (the paper's stationary threshold)
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    warmup: float
+    stride: float
+    egos_per_window: int
+    max_ego_repeats: int
+    agent_radius: float
+    max_agents: int
+    map_radius: float
+    num_predict: int
+
+
+@dataclass
+class _Window:
+    """Dense arrays of every agent present in one window."""
+
+    start: int
+    agents: np.ndarray  # int64 [A], SimLog agent codes
+    state: np.ndarray  # float32 [A, T, 9]
+    valid: np.ndarray  # bool [A, T]
+    speed: np.ndarray  # float32 [A, T]
+    lane: np.ndarray  # int64 [A, T], SimLog lane codes (-1 none)
+    lc_event: np.ndarray  # int8 [A, T]
+    lc_maneuver: np.ndarray  # int8 [A, T]
+
+
+class SceneBuilder:
+    """Turns one simulation (log + map) into Scenes with balanced ego maneuvers."""
+
+    def __init__(self, log: SimLog, net_map: NetMap, vtypes: list[VehicleType], cfg: WindowConfig,
+                 rng: np.random.Generator, scenario_prefix: str, network_name: str):
+        self.log, self.map, self.cfg, self.rng = log, net_map, cfg, rng
+        self.prefix, self.network_name = scenario_prefix, network_name
+        by_id = {vt.id: vt for vt in vtypes}
+        unknown = sorted(set(log.agent_vtype.tolist()) - by_id.keys())
+        if unknown:
+            raise ValueError(f"simulation output has vehicle types {unknown} not in data.demand.vehicle_types")
+        vts = [by_id[v] for v in log.agent_vtype.tolist()]
+        self.agent_type = np.array([vt.agent_type for vt in vts], np.int8)  # [A_all]
+        self.agent_size = np.array([[vt.length, vt.width, vt.height] for vt in vts], np.float32)  # [A_all, 3]
+        self.rows_state = self._convert_rows()  # float32 [R, 6]: x, y, heading, vx, vy, speed
+        self.lane_map_id = np.array([net_map.lane_map_id.get(n, -1) for n in log.lane_names.tolist()] + [-1],
+                                    np.int64)  # [L+1], last entry for code -1
+        self.lane_dir = np.array([net_map.lane_conn_dir.get(n, 0) for n in log.lane_names.tolist()] + [0],
+                                 np.int8)
+        self.signal_codes = self._signal_codes()  # int8 [F, S]
+        self.lane_red = self._lane_red()  # bool [L+1, F]
+        self.counts = dict.fromkeys(MANEUVERS, 0)
+        self.ego_uses: dict[int, int] = {}
+
+    def _convert_rows(self) -> np.ndarray:
+        log = self.log
+        yaw = np.radians(90.0 - log.angle)
+        half = self.agent_size[log.agent, 0].astype(np.float64) / 2
+        cx, cy = log.x - half * np.cos(yaw), log.y - half * np.sin(yaw)
+        heading = (yaw + np.pi) % (2 * np.pi) - np.pi
+        return np.stack([cx, cy, heading, log.speed * np.cos(heading), log.speed * np.sin(heading),
+                         log.speed], axis=1).astype(np.float32)
+
+    def _signal_codes(self) -> np.ndarray:
+        m, f = self.map, self.log.num_frames
+        out = np.zeros((f, len(m.signal_tls)), np.int8)
+        lut = {(c, left): signal_state_code(c, left) for c in "GgyurosO" for left in (False, True)}
+        for tls_id in sorted(set(m.signal_tls)):
+            states = self.log.tls_states.get(tls_id)
+            if states is None:
+                continue
+            chars = np.array([list(s) for s in states])  # [F, links]
+            for s in np.flatnonzero([t == tls_id for t in m.signal_tls]):
+                col = chars[:, m.signal_link[s]]
+                out[:, s] = [lut.get((c, bool(m.signal_leftish[s])), SignalState.UNKNOWN) for c in col]
+        return out
+
+    def _lane_red(self) -> np.ndarray:
+        names = self.log.lane_names.tolist()
+        red = np.zeros((len(names) + 1, self.log.num_frames), bool)
+        stop = np.isin(self.signal_codes, [SignalState.STOP, SignalState.ARROW_STOP])  # [F, S]
+        for i, name in enumerate(names):
+            sig = self.map.lane_signals.get(name)
+            if sig:
+                red[i] = stop[:, sig].all(axis=1)
+        return red
+
+    def window_starts(self) -> list[int]:
+        dt = self.log.step_length
+        first, stride = int(round(self.cfg.warmup / dt)), max(int(round(self.cfg.stride / dt)), 1)
+        return list(range(first, self.log.num_frames - NUM_STEPS + 1, stride))
+
+    def scenes(self) -> Iterator[Scene]:
+        for start in self.window_starts():
+            window = self._window(start)
+            for ego in self._choose_egos(window):
+                yield self._scene(window, ego)
+
+    def _window(self, start: int) -> _Window:
+        log = self.log
+        r0, r1 = log.frame_start[start], log.frame_start[start + NUM_STEPS]
+        agents, local = np.unique(log.agent[r0:r1], return_inverse=True)
+        t = log.frame[r0:r1] - start
+        a_n = agents.shape[0]
+        state = np.zeros((a_n, NUM_STEPS, 9), np.float32)
+        rows = self.rows_state[r0:r1]
+        state[local, t, X], state[local, t, Y], state[local, t, HEADING] = rows[:, 0], rows[:, 1], rows[:, 2]
+        state[local, t, VX], state[local, t, VY] = rows[:, 3], rows[:, 4]
+        valid = np.zeros((a_n, NUM_STEPS), bool)
+        valid[local, t] = True
+        state[:, :, LENGTH:HEIGHT + 1] = np.where(valid[..., None], self.agent_size[agents][:, None, :], 0.0)
+        speed = np.zeros((a_n, NUM_STEPS), np.float32)
+        speed[local, t] = rows[:, 5]
+        lane = np.full((a_n, NUM_STEPS), -1, np.int64)
+        lane[local, t] = log.lane[r0:r1]
+        lc_event, lc_maneuver = self._lane_change_arrays(agents, start)
+        return _Window(start, agents, state, valid, speed, lane, lc_event, lc_maneuver)
+
+    def _lane_change_arrays(self, agents: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray]:
+        pos = {int(a): i for i, a in enumerate(agents)}
+        event = np.zeros((agents.shape[0], NUM_STEPS), np.int8)
+        maneuver = np.zeros_like(event)
+        ev = self.log.lc_events
+        sel = (ev[:, 1] >= start) & (ev[:, 1] < start + NUM_STEPS) & np.isin(ev[:, 0], agents)
+        for a, f, d in ev[sel]:
+            event[pos[int(a)], f - start] = d
+        mv = self.log.lc_maneuvers
+        sel = (mv[:, 2] >= start) & (mv[:, 1] < start + NUM_STEPS) & np.isin(mv[:, 0], agents)
+        for a, f0, f1, d in mv[sel]:
+            maneuver[pos[int(a)], max(f0 - start, 0):min(f1 - start, NUM_STEPS - 1) + 1] = d
+        return event, maneuver
+
+    def maneuver(self, w: _Window, i: int) -> str:
+        """Category of agent ``i``'s future (current frame to the end), by priority."""
+        fut = slice(CURRENT_INDEX, NUM_STEPS)
+        dirs = set(self.lane_dir[w.lane[i, fut]].tolist())
+        if 4 in dirs:
+            return "u_turn"
+        if dirs & {2, 5}:
+            return "turn_left"
+        if dirs & {3, 6}:
+            return "turn_right"
+        lc = w.lc_event[i, fut]
+        if np.any(lc > 0):
+            return "lane_change_left"
+        if np.any(lc < 0):
+            return "lane_change_right"
+        frames = np.arange(w.start + CURRENT_INDEX, w.start + NUM_STEPS)
+        stopped = w.speed[i, fut] < _STOP_SPEED
+        if np.any(stopped & self.lane_red[w.lane[i, fut], frames]):
+            return "stop_at_red"
+        return "keep_lane"
+
+    def _choose_egos(self, w: _Window) -> list[int]:
+        """Vehicles valid over the whole window, rarest maneuver category first."""
+        full = np.flatnonzero(w.valid.all(axis=1) & (self.agent_type[w.agents] == AgentType.VEHICLE))
+        full = [int(i) for i in full if self.ego_uses.get(int(w.agents[i]), 0) < self.cfg.max_ego_repeats]
+        by_cat: dict[str, list[int]] = {}
+        for i in full:
+            by_cat.setdefault(self.maneuver(w, i), []).append(i)
+        chosen: list[int] = []
+        while by_cat and len(chosen) < self.cfg.egos_per_window:
+            cat = min(by_cat, key=lambda c: (self.counts[c], MANEUVERS.index(c)))
+            pool = by_cat[cat]
+            chosen.append(pool.pop(int(self.rng.integers(len(pool)))))
+            self.counts[cat] += 1
+            agent = int(w.agents[chosen[-1]])
+            self.ego_uses[agent] = self.ego_uses.get(agent, 0) + 1
+            if not pool:
+                del by_cat[cat]
+        return chosen
+
+    def _scene(self, w: _Window, ego: int) -> Scene:
+        cfg = self.cfg
+        ego_xy = w.state[ego, CURRENT_INDEX, X:Y + 1]
+        dist = np.linalg.norm(w.state[:, :, X:Y + 1] - ego_xy, axis=-1)  # [A, T]
+        dist = np.where(w.valid, dist, np.inf).min(axis=1)
+        dist[ego] = -1.0
+        near = np.flatnonzero(dist <= cfg.agent_radius)
+        sel = near[np.argsort(dist[near], kind="stable")][:cfg.max_agents]  # ego first
+        keep_map = self._map_selection(w.state[ego, ::10, X:Y + 1])
+        m = self.map
+        kept_ids = m.ids[keep_map]
+        sig = np.flatnonzero(np.isin(m.signal_lane, kept_ids))
+        lane_id = self.lane_map_id[w.lane[sel]]  # [n, T]
+        lane_id = np.where(np.isin(lane_id, kept_ids), lane_id, -1)
+        valid = w.valid[sel]
+        cur_ok = valid[:, CURRENT_INDEX] & (self.agent_type[w.agents[sel]] != AgentType.UNSET)
+        predict = np.flatnonzero(cur_ok)[:cfg.num_predict].astype(np.int64)
+        frames = slice(w.start, w.start + NUM_STEPS)
+        points = [m.points[m.offsets[k]:m.offsets[k + 1]] for k in keep_map]
+        name = str(self.log.agent_names[w.agents[ego]])
+        return Scene(
+            scenario_id=f"{self.prefix}-{w.start:05d}-{name}",
+            timestamps=np.round(np.arange(NUM_STEPS) * self.log.step_length, 6).astype(np.float64),
+            current_index=CURRENT_INDEX,
+            agent_id=w.agents[sel].astype(np.int64),
+            agent_type=self.agent_type[w.agents[sel]],
+            agent_state=w.state[sel],
+            agent_valid=valid,
+            ego_index=0,
+            predict_index=predict,
+            interest_index=np.zeros(0, np.int64),
+            map_points=np.concatenate(points).astype(np.float32),
+            map_offsets=np.concatenate([[0], np.cumsum([p.shape[0] for p in points])]).astype(np.int64),
+            map_id=kept_ids.astype(np.int64),
+            map_type=m.types[keep_map],
+            map_speed_limit=m.speed_limit[keep_map],
+            map_entry=m.entry.select(keep_map, kept_ids),
+            map_exit=m.exit.select(keep_map, kept_ids),
+            map_left=m.left.select(keep_map, kept_ids),
+            map_right=m.right.select(keep_map, kept_ids),
+            map_stop_lanes=m.stop_lanes.select(keep_map, kept_ids),
+            signal_lane_id=m.signal_lane[sig],
+            signal_state=self.signal_codes[frames][:, sig],
+            signal_stop_point=m.signal_stop_point[sig],
+            extras={
+                "sumo_lane_id": lane_id.astype(np.int64),
+                "sumo_lc_event": w.lc_event[sel],
+                "sumo_lc_maneuver": w.lc_maneuver[sel],
+                "sumo_conn_dir": self.lane_dir[w.lane[sel]],
+                "sumo_agent_name": self.log.agent_names[w.agents[sel]].astype(np.str_),
+                "sumo_ego_maneuver": np.asarray(self.maneuver(w, ego), np.str_),
+                "sumo_network": np.asarray(self.network_name, np.str_),
+                "sumo_window_start_s": np.asarray(w.start * self.log.step_length, np.float64),
+            },
+        )
+
+    def _map_selection(self, route_xy: np.ndarray) -> np.ndarray:
+        """Features with a point within ``map_radius`` of the ego's sampled route. ``route_xy``: [R, 2]."""
+        m = self.map
+        d = np.full(m.points.shape[0], np.inf, np.float32)
+        for p in route_xy:
+            d = np.minimum(d, np.linalg.norm(m.points[:, :2] - p, axis=1))
+        per_feature = np.minimum.reduceat(d, m.offsets[:-1])
+        return np.flatnonzero(per_feature <= self.cfg.map_radius)

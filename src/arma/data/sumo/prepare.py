@@ -1,0 +1,202 @@
+"""`python prepare.py data=sumo`: simulate networks and write Waymo-like scene splits.
+
+Each split is a list of shard jobs; a job generates one network, its demand,
+one simulation, and the scenes cut from it. The plan of every split is drawn
+from the config alone, so preparing one split gives the same files as
+preparing all, and no network of one split appears in another.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from arma.data.parallel import run_jobs
+from arma.data.scene import DT, NUM_STEPS
+from arma.data.split import ShardWriter, read_shard_summary, shard_dir, shard_done
+from arma.data.sumo.convert import MANEUVERS, SceneBuilder, WindowConfig
+from arma.data.sumo.demand import vehicle_types, write_routes
+from arma.data.sumo.map_build import build_net_map
+from arma.data.sumo.network import generate_net, parse_net, randomize_tls_offsets
+from arma.data.sumo.simulate import run_simulation
+
+NETWORK_KINDS = ("grid", "rand")
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    name: str
+    kind: str
+    lanes: int
+    random_lanes: bool
+    seed: int
+    grid_junctions: int
+    grid_length: float
+    rand_iterations: int
+    rand_min_distance: float
+    rand_max_distance: float
+
+    def signature(self) -> tuple[Any, ...]:
+        """What makes two networks identical (grid geometry ignores the seed unless lanes are random)."""
+        if self.kind == "grid":
+            return ("grid", self.lanes, self.random_lanes, self.grid_junctions, self.grid_length,
+                    self.seed if self.random_lanes else None)
+        return ("rand", self.lanes, self.random_lanes, self.seed)
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    split: str
+    index: int
+    out_dir: str
+    network: NetworkSpec
+    sim_seed: int
+    cfg_yaml: str
+    overwrite: bool
+
+
+def _fail(key: str, reason: str) -> None:
+    raise ValueError(f"{key}: {reason}")
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Reject configs that cannot work, naming the key."""
+    d = cfg.data
+    for kind in d.network.kinds:
+        if kind not in NETWORK_KINDS:
+            _fail("data.network.kinds", f"unknown network type {kind!r} (choose from {list(NETWORK_KINDS)})")
+    lo, hi = d.network.lanes
+    if lo < 1 or hi < lo:
+        _fail("data.network.lanes", f"[{lo}, {hi}] must satisfy 1 <= min <= max")
+    w = d.window
+    if w.agent_radius <= 0:
+        _fail("data.window.agent_radius", f"{w.agent_radius} leaves no agents around the ego (must be > 0)")
+    if w.map_radius <= 0:
+        _fail("data.window.map_radius", f"{w.map_radius} must be > 0")
+    if w.max_agents < 1 or w.egos_per_window < 1 or w.num_predict < 1:
+        _fail("data.window", "max_agents, egos_per_window and num_predict must be >= 1")
+    if d.sim.step_length != DT:
+        _fail("data.sim.step_length", f"must be {DT} s (WOMD frame rate)")
+    if d.sim.duration - w.warmup < NUM_STEPS * DT:
+        _fail("data.sim.duration", f"{d.sim.duration} s leaves no {NUM_STEPS}-frame window after the "
+                                   f"{w.warmup} s warm-up")
+    if not d.demand.vehicle_types:
+        _fail("data.demand.vehicle_types", "needs at least one vehicle type")
+    for split, spec in d.splits.items():
+        if spec.networks < 1 or spec.sims_per_network < 1:
+            _fail(f"data.splits.{split}", "networks and sims_per_network must be >= 1")
+
+
+def plan_networks(cfg: DictConfig) -> dict[str, list[NetworkSpec]]:
+    """Networks of every split, drawn deterministically; never the same network in two splits."""
+    n = cfg.data.network
+    seen: set[tuple[Any, ...]] = set()
+    plan: dict[str, list[NetworkSpec]] = {}
+    for s_idx, (split, spec) in enumerate(cfg.data.splits.items()):
+        rng = np.random.default_rng([int(cfg.seed), s_idx, 7919])
+        nets: list[NetworkSpec] = []
+        while len(nets) < spec.networks:
+            kind = n.kinds[len(nets) % len(n.kinds)]
+            net = NetworkSpec(
+                name=f"{split}-net{len(nets):03d}", kind=kind,
+                lanes=int(rng.integers(n.lanes[0], n.lanes[1] + 1)),
+                random_lanes=bool(rng.random() < n.random_lanes_prob), seed=int(rng.integers(1, 2**31 - 1)),
+                grid_junctions=int(rng.integers(n.grid_junctions[0], n.grid_junctions[1] + 1)),
+                grid_length=float(rng.integers(n.grid_length[0] // 10, n.grid_length[1] // 10 + 1) * 10),
+                rand_iterations=int(rng.integers(n.rand_iterations[0], n.rand_iterations[1] + 1)),
+                rand_min_distance=float(n.rand_distance[0]), rand_max_distance=float(n.rand_distance[1]))
+            if net.signature() not in seen:
+                seen.add(net.signature())
+                nets.append(net)
+        plan[split] = nets
+    return plan
+
+
+def shard_jobs(cfg: DictConfig, split: str, out_dir: Path) -> list[ShardJob]:
+    spec = cfg.data.splits[split]
+    cfg_yaml = OmegaConf.to_yaml(cfg.data, resolve=True)
+    jobs = []
+    for net in plan_networks(cfg)[split]:
+        for rep in range(spec.sims_per_network):
+            jobs.append(ShardJob(split, len(jobs), str(out_dir), net, net.seed + 1000 * (rep + 1), cfg_yaml,
+                                 bool(cfg.overwrite)))
+    return jobs
+
+
+def prepare_split(cfg: DictConfig, split: str, out_dir: Path) -> dict[str, Any]:
+    """Generate (or resume) every shard of ``split``; returns the split summary."""
+    start = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = shard_jobs(cfg, split, out_dir)
+    results = run_jobs(run_shard, jobs, int(cfg.num_workers), desc=f"sumo/{split}")
+    seconds = time.perf_counter() - start
+    generated = [r for r in results if not r.get("reused")]
+    maneuvers = {m: sum(r["maneuvers"][m] for r in results) for m in MANEUVERS}
+    scenes = sum(r["scenes"] for r in results)
+    new_scenes = sum(r["scenes"] for r in generated)
+    timing = [r["timing"] for r in generated]
+    return {
+        "sim_seconds": round(sum(t["sim_seconds"] for t in timing), 2),
+        "convert_seconds": round(sum(t["convert_seconds"] for t in timing), 2),
+        "scenes": scenes, "shards": len(results), "skipped_shards": len(results) - len(generated),
+        "maneuvers": maneuvers, "seconds": round(seconds, 2),
+        "scenes_per_second": round(new_scenes / seconds, 2) if generated else None,
+        "agents_per_scene": round(sum(r["agents_total"] for r in results) / max(scenes, 1), 2),
+        "networks": sorted({r["network"] for r in results}),
+    }
+
+
+def run_shard(job: ShardJob) -> dict[str, Any]:
+    """One network + simulation → one shard of scenes (reused when already complete)."""
+    out = shard_dir(job.out_dir, job.index)
+    if shard_done(out) and not job.overwrite:
+        return {**read_shard_summary(out)["stats"], "reused": True}
+    d = OmegaConf.create(job.cfg_yaml)
+    work_root = Path(job.out_dir) / ".work"
+    work_root.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=work_root, prefix=f"shard-{job.index:05d}-") as tmp:
+        work = Path(tmp)
+        rng = np.random.default_rng(job.sim_seed)
+        net_path = generate_net(work / "net.net.xml", job.network.kind, job.network.lanes,
+                                job.network.random_lanes, job.network.seed, job.network.grid_junctions,
+                                job.network.grid_length, job.network.rand_iterations,
+                                job.network.rand_min_distance, job.network.rand_max_distance,
+                                d.network.junction_type, d.network.tls_guess_threshold,
+                                d.network.turnarounds, work)
+        randomize_tls_offsets(net_path, rng)
+        net = parse_net(net_path)
+        vtypes = vehicle_types(d.demand.vehicle_types, d.demand.pedestrian)
+        trips = write_routes(work / "trips.rou.xml", net, vtypes, d.sim.duration, d.demand.vehicle_period,
+                             d.demand.pedestrian_period, d.demand.uturn_fraction, rng)
+        t_sim = time.perf_counter()
+        log = run_simulation(net, work / "trips.rou.xml", work, d.sim.duration, d.sim.step_length,
+                             d.sim.lateral_resolution, job.sim_seed)
+        t_conv = time.perf_counter()
+        builder = SceneBuilder(log, build_net_map(net, d.map.resample_spacing), vtypes,
+                               WindowConfig(**d.window), rng, f"sumo-{job.split}-{job.index:05d}", job.network.name)
+        writer = ShardWriter(out)
+        agents_total = 0
+        for scene in builder.scenes():
+            scene.validate(source=f"{out} ({job.network.name})")
+            writer.write(scene)
+            agents_total += scene.num_agents
+        nets_dir = Path(job.out_dir) / "networks"
+        nets_dir.mkdir(exist_ok=True)
+        shutil.copyfile(net_path, nets_dir / f"{job.network.name}.net.xml")
+        stats = {
+            "scenes": len(writer.files), "maneuvers": builder.counts, "network": job.network.name,
+            "network_spec": asdict(job.network), "sim_seed": job.sim_seed, "trips": trips,
+            "agents_total": agents_total,
+        }
+        writer.commit(stats)
+    timing = {"sim_seconds": round(t_conv - t_sim, 2), "convert_seconds": round(time.perf_counter() - t_conv, 2),
+              "total_seconds": round(time.perf_counter() - t0, 2)}
+    return {**stats, "timing": timing}

@@ -1,0 +1,1 @@
+"""Planar geometry shared by data checks and metrics."""
