@@ -116,3 +116,13 @@ def test_equals_detects_a_changed_value() -> None:
     assert a.equals(b)
     b.agent_state[0, 0, X] += 1e-3
     assert not a.equals(b)
+
+
+def test_shard_file_names_are_safe(tmp_path: Path) -> None:
+    from arma.data.split import ShardWriter, iter_scenes
+
+    writer = ShardWriter(tmp_path / "split" / "shard-00000")
+    writer.write(make_scene(scenario_id="../../escape/me"))
+    writer.commit({})
+    assert [p.parent for p in (tmp_path / "split").rglob("*.npz")] == [tmp_path / "split" / "shard-00000"]
+    assert [s.scenario_id for s in iter_scenes(tmp_path / "split")] == ["../../escape/me"]

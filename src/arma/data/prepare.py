@@ -36,9 +36,18 @@ def run_prepare(cfg: DictConfig) -> dict[str, Any]:
     for split in cfg.data.splits:
         out_dir = dataset_dir(cfg) / split
         summary[split] = module.prepare_split(cfg, split, out_dir)
-        write_json_atomic(out_dir / "summary.json", summary[split])
+        write_json_atomic(out_dir / summary_name(cfg), summary[split])
         log.info("%s/%s: %s", cfg.data.name, split, _headline(summary[split]))
     return summary
+
+
+def summary_name(cfg: DictConfig) -> str:
+    """``summary.json``, or ``summary-<i>-of-<n>.json`` when machines split the work (``data.shard=i/n``)."""
+    shard = str(cfg.data.get("shard", "0/1"))
+    if shard == "0/1":
+        return "summary.json"
+    i, n = shard.split("/")
+    return f"summary-{i}-of-{n}.json"
 
 
 def _headline(split_summary: dict[str, Any]) -> str:

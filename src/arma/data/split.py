@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +20,7 @@ from arma.data.scene import Scene
 from arma.utils.atomic import write_json_atomic
 
 SUCCESS = "_SUCCESS.json"
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
 def shard_dir(split_dir: str | os.PathLike, index: int) -> Path:
@@ -45,7 +47,7 @@ class ShardWriter:
         self.path.mkdir(parents=True)
 
     def write(self, scene: Scene) -> None:
-        name = f"{len(self.files):05d}-{scene.scenario_id}.npz"
+        name = f"{len(self.files):05d}-{_UNSAFE.sub('_', scene.scenario_id)[:100]}.npz"
         scene.save(self.path / name)
         self.files.append(name)
 

@@ -1,0 +1,139 @@
+"""`prepare.py data=womd`: shards per file, machine sharding, idempotence, resume, refused records."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import DictConfig, OmegaConf
+
+from arma.data.scene import Scene
+from arma.data.split import SUCCESS, iter_scenes, read_shard_summary, shard_dir
+from arma.data.womd import write_scenarios
+from arma.data.womd.fixtures import womd_scene
+from arma.data.womd.prepare import check_config, prepare_split
+from arma.data.womd.tfrecord import write_records
+from arma.data.womd.to_proto import scene_to_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf" / "data" / "womd.yaml"
+
+
+def _train_scenes() -> list[list[Scene]]:
+    return [[womd_scene(10 * i + j, num_agents=6, num_map_features=24) for j in range(2)] for i in range(3)]
+
+
+@pytest.fixture
+def raw_dir(tmp_path: Path) -> Path:
+    raw = tmp_path / "raw"
+    for i, scenes in enumerate(_train_scenes()):
+        write_scenarios(raw / "training" / f"training.tfrecord-{i:05d}-of-00003", scenes, gzip=i == 1)
+    write_scenarios(raw / "validation" / "validation.tfrecord-00000-of-00001", [womd_scene(100)])
+    write_scenarios(raw / "testing" / "testing.tfrecord-00000-of-00001", [womd_scene(200)])
+    return raw
+
+
+def _cfg(raw: Path | None, tmp_path: Path, **data: object) -> DictConfig:
+    cfg = OmegaConf.create({"data": OmegaConf.load(CONF), "paths": {"data_dir": str(tmp_path / "data")},
+                            "num_workers": 2, "overwrite": False, "seed": 0})
+    if raw is not None:
+        cfg.data.raw_dir = str(raw)
+    for key, value in data.items():
+        cfg.data[key] = value
+    return cfg
+
+
+def _env() -> dict[str, str]:
+    drop = {"LOCAL_RANK", "WORLD_SIZE", "RANK", "MASTER_ADDR", "MASTER_PORT", "NODE_RANK", "GROUP_RANK",
+            "LOCAL_WORLD_SIZE"}
+    return {k: v for k, v in os.environ.items() if k not in drop}
+
+
+def _prepare(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, str(ROOT / "prepare.py"), "data=womd", f"paths.root_dir={tmp_path}",
+           f"paths.data_dir={tmp_path / 'data'}", *overrides]
+    return subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
+
+
+def test_prepare_command_converts_every_split(tmp_path: Path, raw_dir: Path) -> None:
+    run = _prepare(tmp_path, f"data.raw_dir={raw_dir}", "num_workers=2")
+    assert run.returncode == 0, run.stderr
+    train = tmp_path / "data" / "womd" / "train"
+    summary = json.loads((train / "summary.json").read_text())
+    assert {k: summary[k] for k in ("files", "shards", "skipped_shards", "records", "scenes", "refused")} == \
+        {"files": 3, "shards": 3, "skipped_shards": 0, "records": 6, "scenes": 6, "refused": 0}
+    assert summary["scenes_per_second"] > 0 and set(summary["dangling"].values()) == {0}
+    expected = [s for scenes in _train_scenes() for s in scenes]
+    assert all(a.equals(b) for a, b in zip(iter_scenes(train, validate=True), expected, strict=True))
+    assert read_shard_summary(shard_dir(train, 1))["stats"]["file"] == "training.tfrecord-00001-of-00003"
+    for split in ("val", "test"):
+        assert json.loads((tmp_path / "data" / "womd" / split / "summary.json").read_text())["scenes"] == 1
+
+
+def test_missing_raw_dir_fails_at_start(tmp_path: Path) -> None:
+    run = _prepare(tmp_path)
+    assert run.returncode != 0 and "data.raw_dir is not set" in run.stderr
+    assert not (tmp_path / "data").exists()
+
+
+def test_check_config_names_the_bad_key(tmp_path: Path, raw_dir: Path) -> None:
+    check_config(_cfg(raw_dir, tmp_path))
+    with pytest.raises(ValueError, match="data.raw_dir is not set"):
+        check_config(_cfg(None, tmp_path))
+    with pytest.raises(ValueError, match="data.raw_dir=.* is not a directory"):
+        check_config(_cfg(tmp_path / "nope", tmp_path))
+    for shard in ("2/2", "1", "a/b", "-1/3"):
+        with pytest.raises(ValueError, match="data.shard="):
+            check_config(_cfg(raw_dir, tmp_path, shard=shard))
+    with pytest.raises(ValueError, match="data.on_error='ignore'"):
+        check_config(_cfg(raw_dir, tmp_path, on_error="ignore"))
+    cfg = _cfg(raw_dir, tmp_path)
+    cfg.data.splits.train.pattern = "training/none*"
+    with pytest.raises(ValueError, match="data.splits.train.pattern='training/none\\*' matches no file"):
+        check_config(cfg)
+
+
+def test_machine_shards_take_disjoint_files(tmp_path: Path, raw_dir: Path) -> None:
+    out = tmp_path / "data" / "womd" / "train"
+    second = prepare_split(_cfg(raw_dir, tmp_path, shard="1/2"), "train", out)
+    assert sorted(p.name for p in out.iterdir()) == ["shard-00001"]
+    first = prepare_split(_cfg(raw_dir, tmp_path, shard="0/2"), "train", out)
+    assert sorted(p.name for p in out.iterdir()) == ["shard-00000", "shard-00001", "shard-00002"]
+    assert (first["shards"], second["shards"], first["scenes"] + second["scenes"]) == (2, 1, 6)
+
+
+def test_rerun_skips_done_shards_and_redoes_half_written_ones(tmp_path: Path, raw_dir: Path) -> None:
+    out = tmp_path / "data" / "womd" / "train"
+    cfg = _cfg(raw_dir, tmp_path)
+    prepare_split(cfg, "train", out)
+    again = prepare_split(cfg, "train", out)
+    assert (again["skipped_shards"], again["scenes"]) == (3, 6)
+    (shard_dir(out, 1) / SUCCESS).unlink()
+    (shard_dir(out, 1) / "junk.npz").write_bytes(b"half-written")
+    resumed = prepare_split(cfg, "train", out)
+    assert (resumed["skipped_shards"], resumed["scenes"]) == (2, 6)
+    assert not (shard_dir(out, 1) / "junk.npz").exists()
+    cfg.overwrite = True
+    assert prepare_split(cfg, "train", out)["skipped_shards"] == 0
+
+
+def test_bad_records_skip_lists_them_and_raise_names_them(tmp_path: Path, raw_dir: Path) -> None:
+    bad = raw_dir / "training" / "training.tfrecord-00003-of-00004"
+    invalid = womd_scene(50)
+    invalid.agent_valid[invalid.predict_index[1], invalid.current_index] = False
+    write_records(bad, [scene_to_scenario(s).SerializeToString() for s in (womd_scene(40), invalid)] + [b""])
+    out = tmp_path / "data" / "womd" / "train"
+    summary = prepare_split(_cfg(raw_dir, tmp_path, on_error="skip"), "train", out)
+    assert (summary["records"], summary["scenes"], summary["refused"]) == (9, 7, 2)
+    assert [(r["file"], r["record"], r["field"]) for r in summary["refused_records"]] == \
+        [(str(bad), 1, "predict_index"), (str(bad), 2, None)]
+    assert "zero-length record" in summary["refused_records"][1]["reason"]
+    run = _prepare(tmp_path, f"data.raw_dir={raw_dir}", "overwrite=true", "~data.splits.val",
+                   "~data.splits.test")
+    assert run.returncode != 0
+    assert f"{bad}: record 1, field 'predict_index'" in run.stderr
+    assert not (shard_dir(out, 3) / SUCCESS).exists()
