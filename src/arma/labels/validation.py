@@ -1,0 +1,236 @@
+"""Validate the labeler against simulator ground truth (SUMO scenes' ``extras``).
+
+Ground truth per frame, same priority as the labeler: IGNORE (invalid / not a vehicle) >
+STATIONARY (speed < ``gt_stationary_speed``) > U-turn (junction connection 't'; left U-turn in
+right-hand traffic) > turn ('l' / 'r'; partial turns 'L' / 'R' per ``gt_partial_turn``) > lane
+change (SUMO's lateral maneuver span holding SUMO's lane switch, else +-``gt_lc_event_half_frames``
+around a switch outside every span; spans without a switch are "don't care") > keep lane.
+GT turn events cover only the junction-lane part of a turn. Maneuver events shorter than
+``gt_min_boundary_frames`` that touch the start or end of the track (too little trajectory to
+judge) become IGNORE, like ignored partial turns: "don't care" frames. With
+``gt_ignore_unfinished_turns``, so do turn / U-turn events the agent does not finish inside its
+track (it waits in the junction until the window ends, or the window ends on the junction
+lane): the labeler only sees the window, and what it shows there is no turn yet.
+
+Event matching: an event is a maximal run of one class of one agent; with ``bridge_stationary``
+STATIONARY frames inside a run of one maneuver class do not end it (a left turn with a stop for
+oncoming traffic is one event). A predicted event is a true positive when it shares >=
+``min_overlap_frames`` frames with a GT event of its class; a GT event is recalled when a
+predicted event of its class shares that many frames with it. A predicted event that is not a
+true positive and touches a GT "don't care" frame is not counted.
+
+CLI: ``python -m arma.labels.validation <split_dir> [--out report.json] [--config labels.yaml]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from arma.data.scene import VX, VY, Scene
+from arma.labels.config import LabelConfig, label_config
+from arma.labels.labeler import judged_frames, label_meta_actions
+from arma.labels.meta_action import META_ACTION_NAMES, NUM_META_ACTIONS, MetaAction
+from arma.labels.runs import bridge, find_runs
+
+GT_KEYS = ("sumo_lane_id", "sumo_lc_event", "sumo_lc_maneuver", "sumo_conn_dir")
+CONN_STRAIGHT, CONN_LEFT, CONN_RIGHT, CONN_TURNAROUND, CONN_PARTIAL_LEFT, CONN_PARTIAL_RIGHT = 1, 2, 3, 4, 5, 6
+PARTIAL_TURN_RULES = ("ignore", "turn", "keep_lane")
+
+
+def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | None = None) -> np.ndarray:
+    """GT frame classes int8 [N, T] from ``scene.extras`` (see module docstring)."""
+    val = label_config(cfg).validation
+    if val.gt_partial_turn not in PARTIAL_TURN_RULES:
+        raise ValueError(f"labels.validation.gt_partial_turn={val.gt_partial_turn!r}, "
+                         f"expected one of {PARTIAL_TURN_RULES}")
+    missing = [k for k in ("sumo_conn_dir",) if k not in scene.extras]
+    if missing or not ("sumo_lc_maneuver" in scene.extras or "sumo_lc_event" in scene.extras):
+        raise KeyError(f"scene {scene.scenario_id!r}: extras lack SUMO ground truth "
+                       f"(need sumo_conn_dir and sumo_lc_maneuver or sumo_lc_event)")
+    judged = judged_frames(scene)  # [N, T]
+    gt = np.full(judged.shape, MetaAction.KEEP_LANE, np.int8)
+    lc_side, lc_dont_care = _lane_change_sides(scene, val.gt_lc_event_half_frames)
+    gt[lc_side > 0] = MetaAction.LEFT_LANE_CHANGE
+    gt[lc_side < 0] = MetaAction.RIGHT_LANE_CHANGE
+    gt[lc_dont_care] = MetaAction.IGNORE
+    conn = scene.extras["sumo_conn_dir"]  # [N, T]
+    if val.gt_partial_turn == "turn":
+        gt[conn == CONN_PARTIAL_LEFT] = MetaAction.TURN_LEFT
+        gt[conn == CONN_PARTIAL_RIGHT] = MetaAction.TURN_RIGHT
+    gt[conn == CONN_LEFT] = MetaAction.TURN_LEFT
+    gt[conn == CONN_RIGHT] = MetaAction.TURN_RIGHT
+    gt[conn == CONN_TURNAROUND] = MetaAction.LEFT_U_TURN
+    speed = np.hypot(scene.agent_state[..., VX], scene.agent_state[..., VY])
+    gt[speed < val.gt_stationary_speed] = MetaAction.STATIONARY
+    if val.gt_partial_turn == "ignore":
+        gt[(conn == CONN_PARTIAL_LEFT) | (conn == CONN_PARTIAL_RIGHT)] = MetaAction.IGNORE
+    gt[~judged] = MetaAction.IGNORE
+    gt[_truncated_maneuvers(gt, judged, val.gt_min_boundary_frames)] = MetaAction.IGNORE
+    if val.gt_ignore_unfinished_turns:
+        gt[_unfinished_turns(gt)] = MetaAction.IGNORE
+    return gt
+
+
+def _unfinished_turns(gt: np.ndarray) -> np.ndarray:
+    """Turn / U-turn frames of junction passages the agent does not leave, moving, within its track. Bool [N, T]."""
+    n, t = gt.shape
+    out = np.zeros((n, t), bool)
+    moving_after = np.zeros((n, t + 1), bool)  # [N, T+1], a judged, moving frame at or after t
+    moving_after[:, :-1] = np.logical_or.accumulate(
+        ((gt != MetaAction.STATIONARY) & (gt != MetaAction.IGNORE))[:, ::-1], axis=1)[:, ::-1]
+    for code in (MetaAction.TURN_LEFT, MetaAction.TURN_RIGHT, MetaAction.LEFT_U_TURN, MetaAction.RIGHT_U_TURN):
+        mask = bridge(gt == code, gt == MetaAction.STATIONARY)
+        runs = find_runs(mask)
+        open_end = runs.value & ~moving_after[runs.agent, runs.end]
+        out |= np.repeat(open_end, runs.length).reshape(n, t) & (gt == code)
+    return out
+
+
+def _truncated_maneuvers(gt: np.ndarray, judged: np.ndarray, min_frames: int) -> np.ndarray:
+    """Frames of maneuver events shorter than ``min_frames`` that touch a judged track's end. Bool [N, T]."""
+    runs = find_runs(gt)
+    n, t = gt.shape
+    before = np.where(runs.start > 0, judged[runs.agent, np.maximum(runs.start - 1, 0)], False)
+    after = np.where(runs.end < t, judged[runs.agent, np.minimum(runs.end, t - 1)], False)
+    cut = (runs.value > MetaAction.KEEP_LANE) & (runs.length < min_frames) & ~(before & after)
+    return np.repeat(cut, runs.length).reshape(n, t)
+
+
+def _lane_change_sides(scene: Scene, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """GT lane-change side (+1 left / -1 right / 0) and "don't care" frames, int8 and bool [N, T].
+
+    A SUMO maneuver span counts when SUMO's lane switch (``sumo_lc_event``) lies inside it; spans
+    without one (sublane shifts within a lane, or maneuvers whose switch lies outside the window)
+    are "don't care". Switches outside every span get +-``half`` frames.
+    """
+    n, t = scene.agent_valid.shape
+    maneuver = np.asarray(scene.extras.get("sumo_lc_maneuver", np.zeros((n, t), np.int8)), np.int8)
+    event = scene.extras.get("sumo_lc_event")
+    if event is None:
+        return maneuver.copy(), np.zeros((n, t), bool)
+    runs = find_runs(maneuver)
+    switches = _cumsum_frames(event == maneuver)  # [N, T+1], counts switches on the span's own side
+    has_switch = (runs.value != 0) & (switches[runs.agent, runs.end] > switches[runs.agent, runs.start])
+    side = np.repeat(np.where(has_switch, runs.value, 0), runs.length).reshape(n, t).astype(np.int8)
+    dont_care = np.repeat((runs.value != 0) & ~has_switch, runs.length).reshape(n, t)
+    agent, frame = np.nonzero((event != 0) & (maneuver != event))
+    for a, f in zip(agent.tolist(), frame.tolist(), strict=True):
+        span = slice(max(f - half, 0), min(f + half + 1, t))
+        side[a, span] = np.where(side[a, span] == 0, event[a, f], side[a, span])
+        dont_care[a, span] = False
+    return side, dont_care
+
+
+def _cumsum_frames(mask: np.ndarray) -> np.ndarray:
+    """Prefix counts of ``mask`` [N, T] along time, [N, T+1] (column 0 is zero)."""
+    out = np.zeros((mask.shape[0], mask.shape[1] + 1), np.int64)
+    out[:, 1:] = np.cumsum(mask, axis=1)
+    return out
+
+
+def _event_counts(pred: np.ndarray, gt: np.ndarray, min_overlap: int, bridge_stationary: bool) -> np.ndarray:
+    """Per class: [predicted events, predicted TPs, GT events, recalled GT events], int64 [C, 4]."""
+    out = np.zeros((NUM_META_ACTIONS, 4), np.int64)
+    dont_care = _cumsum_frames(gt == MetaAction.IGNORE)  # [N, T+1]
+    for c in range(NUM_META_ACTIONS):
+        p, g = pred == c, gt == c  # [N, T]
+        both = _cumsum_frames(p & g)
+        for mask, labels, col in ((p, pred, 0), (g, gt, 2)):
+            if bridge_stationary and c > MetaAction.KEEP_LANE:
+                mask = bridge(mask, labels == MetaAction.STATIONARY)
+            runs = find_runs(mask)
+            agent, start, end = runs.agent[runs.value], runs.start[runs.value], runs.end[runs.value]
+            hit = both[agent, end] - both[agent, start] >= min_overlap
+            counted = hit | (dont_care[agent, end] == dont_care[agent, start])  # GT events always are
+            out[c, col] += int(counted.sum())
+            out[c, col + 1] += int(hit.sum())
+    return out
+
+
+def compare_labels(preds: Iterable[np.ndarray], gts: Iterable[np.ndarray], min_overlap: int = 1,
+                   bridge_stationary: bool = True) -> dict[str, Any]:
+    """Frame confusion (rows GT, columns predicted; frames IGNORE in either left out) and event P/R."""
+    confusion = np.zeros((NUM_META_ACTIONS, NUM_META_ACTIONS), np.int64)
+    events = np.zeros((NUM_META_ACTIONS, 4), np.int64)
+    for pred, gt in zip(preds, gts, strict=True):
+        keep = (pred != MetaAction.IGNORE) & (gt != MetaAction.IGNORE)
+        confusion += np.bincount(gt[keep].astype(np.int64) * NUM_META_ACTIONS + pred[keep],
+                                 minlength=NUM_META_ACTIONS ** 2).reshape(NUM_META_ACTIONS, NUM_META_ACTIONS)
+        events += _event_counts(pred, gt, min_overlap, bridge_stationary)
+    per_class = {}
+    for c, name in enumerate(META_ACTION_NAMES):
+        n_pred, tp, n_gt, recalled = (int(x) for x in events[c])
+        per_class[name] = {
+            "pred_events": n_pred, "gt_events": n_gt, "tp": tp, "recalled": recalled,
+            "precision": tp / n_pred if n_pred else None, "recall": recalled / n_gt if n_gt else None,
+        }
+    frames = confusion.sum()
+    return {"classes": list(META_ACTION_NAMES), "confusion": confusion.tolist(),
+            "frame_accuracy": float(np.trace(confusion) / frames) if frames else None,
+            "events": per_class, "min_overlap_frames": min_overlap, "bridge_stationary": bridge_stationary}
+
+
+def compare(scenes: Iterable[Scene], cfg: LabelConfig | Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Label ``scenes`` and compare with their SUMO ground truth (see :func:`compare_labels`)."""
+    cfg = label_config(cfg)
+    preds, gts = [], []
+    for scene in scenes:
+        preds.append(label_meta_actions(scene, cfg))
+        gts.append(ground_truth_labels(scene, cfg))
+    report = compare_labels(preds, gts, cfg.validation.min_overlap_frames, cfg.validation.bridge_stationary)
+    report["scenes"] = len(preds)
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """Confusion matrix and event precision / recall table as text."""
+    short = [n[:9] for n in report["classes"]]
+    lines = [f"{report.get('scenes', '?')} scenes, frame accuracy "
+             f"{report['frame_accuracy'] if report['frame_accuracy'] is None else round(report['frame_accuracy'], 4)}",
+             "confusion (rows GT, columns predicted):", f"{'':>12}" + "".join(f"{n:>10}" for n in short)]
+    for name, row in zip(short, report["confusion"], strict=True):
+        lines.append(f"{name:>12}" + "".join(f"{v:>10}" for v in row))
+    bridged = ", stops inside a maneuver bridged" if report["bridge_stationary"] else ""
+    lines.append(f"events (match: overlap >= {report['min_overlap_frames']} frame(s){bridged}):")
+    lines.append(f"{'class':>20}{'pred':>7}{'tp':>6}{'prec':>7}{'gt':>6}{'found':>7}{'recall':>8}")
+
+    def fmt(x: float | None) -> str:
+        return "-" if x is None else f"{x:.3f}"
+
+    for name, e in report["events"].items():
+        lines.append(f"{name:>20}{e['pred_events']:>7}{e['tp']:>6}{fmt(e['precision']):>7}{e['gt_events']:>6}"
+                     f"{e['recalled']:>7}{fmt(e['recall']):>8}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    from omegaconf import OmegaConf
+
+    from arma.data.split import iter_scenes
+
+    parser = argparse.ArgumentParser(description="Frame-level meta-action labels vs SUMO ground truth.")
+    parser.add_argument("split_dir", help="a prepared split folder, e.g. data/sumo/val")
+    parser.add_argument("--out", help="write the report as JSON here")
+    parser.add_argument("--config", help="labels config yaml (default: the built-in defaults)")
+    parser.add_argument("--limit", type=int, help="only the first N scenes")
+    args = parser.parse_args(argv)
+    cfg = label_config(OmegaConf.to_container(OmegaConf.load(args.config)) if args.config else None)
+    scenes = iter_scenes(args.split_dir)
+    if args.limit is not None:
+        scenes = (s for i, s in zip(range(args.limit), scenes, strict=False))
+    report = compare(scenes, cfg)
+    print(format_report(report))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(report, indent=2))
+    return report
+
+
+if __name__ == "__main__":
+    main()

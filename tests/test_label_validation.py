@@ -1,0 +1,98 @@
+"""Validation of the labeler against SUMO-style ground truth (hand-made extras)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from arma.data.split import ShardWriter, shard_dir
+from arma.labels import MetaAction
+from arma.labels.synthetic import AGENTS, CONN_DIR, LC_FRAMES, maneuver_scene
+from arma.labels.validation import compare, compare_labels, ground_truth_labels, main
+
+M = MetaAction
+
+
+def test_compare_labels_counts():
+    gt = np.array([[1, 1, 2, 2, 2, 1, 1, 4, 4, 1],
+                   [0, 0, 1, 1, 3, 3, 1, 1, -1, -1]], np.int8)
+    pred = np.array([[1, 2, 2, 1, 1, 1, 1, 1, 1, 4],
+                     [0, 1, 1, 1, 1, 1, 3, 3, -1, -1]], np.int8)
+    rep = compare_labels([pred], [gt])
+    conf = np.array(rep["confusion"])
+    expected = np.zeros((8, 8), np.int64)  # rows GT, columns predicted; IGNORE frames left out
+    for (g, p), n in {(1, 1): 5, (2, 2): 1, (0, 0): 1, (1, 2): 1, (2, 1): 2, (4, 1): 2, (1, 4): 1, (0, 1): 1,
+                      (3, 1): 2, (1, 3): 2}.items():
+        expected[g, p] = n
+    assert np.array_equal(conf, expected) and rep["frame_accuracy"] == 7 / 18
+    llc, tl, rlc = (rep["events"][k] for k in ("left_lane_change", "turn_left", "right_lane_change"))
+    assert (llc["pred_events"], llc["tp"], llc["gt_events"], llc["recalled"]) == (1, 1, 1, 1)
+    assert (tl["pred_events"], tl["tp"], tl["gt_events"], tl["recalled"]) == (1, 0, 1, 0)
+    assert (rlc["precision"], rlc["recall"]) == (0.0, 0.0)  # adjacent, not overlapping
+    assert rep["events"]["right_u_turn"]["precision"] is None
+
+
+def test_min_overlap_and_dont_care():
+    gt = np.array([[1, 4, 4, 4, 1, -1, -1, 1]], np.int8)
+    pred = np.array([[1, 1, 1, 4, 4, 4, 4, 1]], np.int8)
+    assert compare_labels([pred], [gt], min_overlap=1)["events"]["turn_left"]["tp"] == 1
+    assert compare_labels([pred], [gt], min_overlap=2)["events"]["turn_left"]["pred_events"] == 0  # don't care
+    gt2 = np.array([[1, 4, 4, 4, 1, 1, 1, 1]], np.int8)
+    assert compare_labels([pred], [gt2], min_overlap=2)["events"]["turn_left"]["pred_events"] == 1
+
+
+def test_stationary_inside_a_turn_is_one_event():
+    gt = np.array([[1, 4, 4, 0, 0, 4, 4, 1]], np.int8)
+    pred = np.array([[1, 1, 1, 0, 0, 4, 4, 1]], np.int8)
+    assert compare_labels([pred], [gt])["events"]["turn_left"]["gt_events"] == 1
+    assert compare_labels([pred], [gt], bridge_stationary=False)["events"]["turn_left"]["recall"] == 0.5
+
+
+def test_ground_truth_from_extras():
+    scene = maneuver_scene()
+    gt = ground_truth_labels(scene)
+    a = {name: i for i, name in enumerate(AGENTS)}
+    assert (gt[a["left_lc"], LC_FRAMES[0]:LC_FRAMES[1] + 1] == M.LEFT_LANE_CHANGE).all()
+    assert (gt[a["right_lc"], LC_FRAMES[0]:LC_FRAMES[1] + 1] == M.RIGHT_LANE_CHANGE).all()
+    on_junction = scene.extras["sumo_conn_dir"][a["u_turn"]] == CONN_DIR["J_U"]
+    assert (gt[a["u_turn"], on_junction] == M.LEFT_U_TURN).all()
+    assert (gt[a["right_turn"]] == M.TURN_RIGHT).sum() == (scene.extras["sumo_conn_dir"][a["right_turn"]] == 3).sum()
+    assert (gt[a["pedestrian"]] == M.IGNORE).all()
+    assert (gt[a["stop"], 45:65] == M.STATIONARY).all()
+
+
+def test_lane_change_event_without_maneuver_span():
+    scene = maneuver_scene()
+    scene.extras["sumo_lc_maneuver"] = np.zeros_like(scene.extras["sumo_lc_maneuver"])
+    gt = ground_truth_labels(scene, {"validation": {"gt_lc_event_half_frames": 4}})
+    row = gt[AGENTS.index("left_lc")]
+    switch = int(np.flatnonzero(scene.extras["sumo_lc_event"][AGENTS.index("left_lc")])[0])
+    assert (row == M.LEFT_LANE_CHANGE).sum() == 9 and row[switch] == M.LEFT_LANE_CHANGE
+
+
+def test_compare_on_the_maneuver_scene():
+    rep = compare([maneuver_scene()])
+    for name in ("left_lane_change", "right_lane_change", "turn_left", "turn_right", "left_u_turn", "stationary"):
+        e = rep["events"][name]
+        assert e["gt_events"] == 1 and e["precision"] == 1.0 and e["recall"] == 1.0, name
+    assert rep["frame_accuracy"] > 0.9
+
+
+def test_missing_extras_is_a_clear_error():
+    scene = maneuver_scene()
+    scene.extras.clear()
+    with pytest.raises(KeyError, match="labels-maneuvers"):
+        ground_truth_labels(scene)
+
+
+def test_cli(tmp_path, capsys):
+    writer = ShardWriter(shard_dir(tmp_path / "val", 0))
+    writer.write(maneuver_scene())
+    writer.commit({})
+    out = tmp_path / "report.json"
+    main([str(tmp_path / "val"), "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert "confusion" in printed and "left_lane_change" in printed
+    assert json.loads(out.read_text())["events"]["left_u_turn"]["recall"] == 1.0
