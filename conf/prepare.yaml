@@ -4,6 +4,9 @@ defaults:
   - paths: default
   - hydra: default
   - data: sumo
+  - tokens: ctra
+  - labels: default
+  - preprocess: default
 
 seed: 0
 # Worker processes for shard jobs (simulations, TFRecord files).

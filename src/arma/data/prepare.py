@@ -9,6 +9,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from arma.preprocess import cache as preprocess_cache
 from arma.utils.atomic import write_json_atomic
 
 log = logging.getLogger(__name__)
@@ -32,10 +33,14 @@ def run_prepare(cfg: DictConfig) -> dict[str, Any]:
     """Prepare every split of ``cfg.data.splits``; returns and writes the summary per split."""
     module = source_module(cfg)
     module.check_config(cfg)
+    if cfg.preprocess.enabled:
+        preprocess_cache.check_config(cfg)
     summary: dict[str, Any] = {}
     for split in cfg.data.splits:
         out_dir = dataset_dir(cfg) / split
         summary[split] = module.prepare_split(cfg, split, out_dir)
+        if cfg.preprocess.enabled:
+            summary[split]["cache"] = preprocess_cache.build_cache(cfg, out_dir)
         write_json_atomic(out_dir / summary_name(cfg), summary[split])
         log.info("%s/%s: %s", cfg.data.name, split, _headline(summary[split]))
     return summary

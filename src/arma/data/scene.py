@@ -10,9 +10,7 @@ Source-specific side data (e.g. the simulator's ground truth) lives in
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from arma.data.codes import AgentType, MapType, SignalState, is_lane
+from arma.utils.atomic import write_npz_atomic
 
 # Channels of ``Scene.agent_state`` [N, T, 9].
 X, Y, Z, HEADING, VX, VY, LENGTH, WIDTH, HEIGHT = range(9)
@@ -136,7 +135,7 @@ class Scene:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the scene atomically as an uncompressed, byte-deterministic ``.npz``."""
-        _write_npz_atomic(Path(path), self.to_arrays())
+        write_npz_atomic(Path(path), self.to_arrays())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Scene:
@@ -185,21 +184,6 @@ class Scene:
             return False
         return all(a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")
                    for k in a)
-
-
-_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-
-
-def _write_npz_atomic(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
-    """npz with fixed member timestamps (numpy's own ``savez`` stamps the wall clock)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for name, arr in arrays.items():
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.asarray(arr), allow_pickle=False)
-            zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_ZIP_TIME), buf.getvalue())
-    os.replace(tmp, path)
 
 
 _DTYPES: dict[str, np.dtype] = {

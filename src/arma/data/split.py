@@ -12,12 +12,14 @@ import json
 import os
 import re
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from arma.data.scene import Scene
-from arma.utils.atomic import write_json_atomic
+from arma.utils.atomic import write_json_atomic, write_npz_atomic
 
 SUCCESS = "_SUCCESS.json"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -47,8 +49,12 @@ class ShardWriter:
         self.path.mkdir(parents=True)
 
     def write(self, scene: Scene) -> None:
-        name = f"{len(self.files):05d}-{_UNSAFE.sub('_', scene.scenario_id)[:100]}.npz"
-        scene.save(self.path / name)
+        self.write_arrays(scene.scenario_id, scene.to_arrays())
+
+    def write_arrays(self, stem: str, arrays: Mapping[str, np.ndarray]) -> None:
+        """One ``.npz`` member file named after ``stem`` (made safe for file names)."""
+        name = f"{len(self.files):05d}-{_UNSAFE.sub('_', stem)[:100]}.npz"
+        write_npz_atomic(self.path / name, arrays)
         self.files.append(name)
 
     def commit(self, stats: dict[str, Any]) -> None:
@@ -62,6 +68,11 @@ def done_shards(split_dir: str | os.PathLike) -> list[Path]:
 
 def scene_files(split_dir: str | os.PathLike) -> list[Path]:
     """Every scene file of the completed shards of a split, in a fixed order."""
+    return shard_members(split_dir)
+
+
+def shard_members(split_dir: str | os.PathLike) -> list[Path]:
+    """Every member file of the completed shards under ``split_dir``, in a fixed order."""
     split_dir = Path(split_dir)
     if not split_dir.is_dir():
         raise FileNotFoundError(f"{split_dir}: no such split folder (run `python prepare.py` first)")

@@ -1,0 +1,1 @@
+"""Preprocessing: Scenes → cached training samples (tokens, labels, agent selection, map inputs)."""
