@@ -12,7 +12,7 @@ from helpers import run_script
 
 from arma.data import AgentType, MapType, iter_scenes, scene_files
 from arma.data.codes import is_lane, is_road_edge
-from arma.data.scene import CURRENT_INDEX, DT, HEADING, LENGTH, VX, VY, WIDTH, X, Y, Scene
+from arma.data.scene import CURRENT_INDEX, DT, HEADING, LENGTH, VX, VY, WIDTH, Scene, X, Y
 from arma.data.split import SUCCESS, done_shards
 from arma.data.sumo.convert import MANEUVERS
 from arma.geometry.boxes import box_corners, boxes_overlap
@@ -191,3 +191,12 @@ def test_sumo_failure_shows_sumo_error_and_leaves_shard_undone(tmp_path: Path) -
     assert proc.returncode != 0
     assert "netgenerate failed" in proc.stderr and "bogus" in proc.stderr
     assert not done_shards(tmp_path / "sumo_tiny" / "train")
+
+
+def test_report_table_lists_every_split(sumo_tiny_root: Path) -> None:
+    from arma.data.report import dataset_table
+
+    table = dataset_table(sumo_tiny_root / "sumo_tiny").splitlines()
+    assert len(table) == 2 + len(SPLITS)
+    scenes = {row.split("|")[1].strip(): int(row.split("|")[2]) for row in table[2:]}
+    assert scenes == {s: len(scene_files(sumo_tiny_root / "sumo_tiny" / s)) for s in SPLITS}

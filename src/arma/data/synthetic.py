@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from arma.data.codes import AgentType, MapType, SignalState
-from arma.data.scene import CURRENT_INDEX, DT, HEADING, HEIGHT, LENGTH, NUM_STEPS, VX, VY, WIDTH, X, Y, IdLists, Scene
+from arma.data.scene import CURRENT_INDEX, DT, HEADING, HEIGHT, LENGTH, NUM_STEPS, VX, VY, WIDTH, IdLists, Scene, X, Y
 
 _FEATURE_CYCLE = (
     MapType.LANE_SURFACE_STREET, MapType.LANE_SURFACE_STREET, MapType.LANE_FREEWAY, MapType.LANE_BIKE_LANE,

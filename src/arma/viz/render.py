@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from arma.data.codes import AgentType, MapType, SignalState, is_lane, is_road_edge, is_road_line  # noqa: E402
-from arma.data.scene import HEADING, LENGTH, WIDTH, X, Y, Scene  # noqa: E402
+from arma.data.scene import HEADING, LENGTH, WIDTH, Scene, X, Y  # noqa: E402
 from arma.data.split import scene_files  # noqa: E402
 from arma.geometry.boxes import box_corners  # noqa: E402
 

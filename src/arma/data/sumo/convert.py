@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from arma.data.codes import AgentType, SignalState
-from arma.data.scene import CURRENT_INDEX, HEADING, HEIGHT, LENGTH, NUM_STEPS, VX, VY, WIDTH, X, Y, Scene
+from arma.data.scene import CURRENT_INDEX, HEADING, HEIGHT, LENGTH, NUM_STEPS, VX, VY, Scene, X, Y
 from arma.data.sumo.demand import VehicleType
 from arma.data.sumo.map_build import NetMap, signal_state_code
 from arma.data.sumo.simulate import SimLog
