@@ -1,0 +1,107 @@
+"""Cached vs full-recompute closed-loop rollout (one run, one machine, same model, scene and seed).
+
+Default scene: 1 scene × 32 rollouts, 32 agents, 200 polylines of 20 points, D = 64, L_env = L_time = 3,
+d_a = 825, 80 steps after 11 history frames. The full-recompute side is slow (step t re-runs the map
+and frames 0..t), so by default it is not run for all 80 steps: its first ``--full-steps`` steps are
+run (and checked to sample the cached run's tokens), and the cost of single full-recompute steps is
+measured at the ``--probe-frames`` step frames (a one-step full-recompute rollout whose current frame
+is t does exactly step t's work); the 80-step time is the sum of those costs interpolated linearly
+over t. ``--full-steps 80`` measures it all instead. The cached rollout is timed before and after the
+full-recompute runs (the machine may be shared); both ratios are printed.
+
+    .venv/bin/python benchmarks/rollout_cache.py [--full-steps 4] [--probe-frames 10 50 89] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from arma.models import FoundationModel, ModelBatch, ModelConfig
+from arma.models.random_batch import RandomSceneSizes, random_batch
+from arma.rollout import RolloutConfig, RolloutEngine
+from arma.rollout.euler import control_table, euler_step_fn
+
+N_ACC, N_YAW = 25, 33  # d_a = 825, as conf/tokens/ctra.yaml
+ACC_MAX, YAW_MAX = 6.0, 1.6  # m/s², rad/s
+
+
+def parse() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agents", type=int, default=32)
+    p.add_argument("--rollouts", type=int, default=32)
+    p.add_argument("--polylines", type=int, default=200)
+    p.add_argument("--points", type=int, default=20)
+    p.add_argument("--steps", type=int, default=80)
+    p.add_argument("--current", type=int, default=10)
+    p.add_argument("--full-steps", type=int, default=4, help="steps run in full-recompute mode")
+    p.add_argument("--probe-frames", type=int, nargs="+", default=[10, 50, 89],
+                   help="step frames t whose full-recompute cost is measured (one step each)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    return p.parse_args()
+
+
+def timed_rollout(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace, steps: int,
+                  full: bool, current: int | None = None) -> tuple[float, torch.Tensor]:
+    """Seconds for one rollout run, and its tokens [B, R, N, steps]."""
+    cfg = RolloutConfig(num_rollouts=args.rollouts, num_steps=steps,
+                        current_index=args.current if current is None else current, full_recompute=full)
+    step_fn = euler_step_fn(control_table(N_ACC, N_YAW, ACC_MAX, YAW_MAX), dt=model.cfg.dt)
+    engine = RolloutEngine(model, step_fn, cfg)
+    start = time.perf_counter()
+    out = engine.run(batch, generator=torch.Generator().manual_seed(args.seed))
+    return time.perf_counter() - start, out.tokens
+
+
+def interpolated_total(costs: dict[int, float], frames: range) -> float:
+    """Sum over ``frames`` of the step costs measured at a few frames, linearly interpolated between them."""
+    known = torch.tensor(sorted(costs), dtype=torch.float64)
+    values = torch.tensor([costs[t] for t in sorted(costs)], dtype=torch.float64)
+    total = 0.0
+    for t in frames:
+        i = int(torch.searchsorted(known, torch.tensor(float(t), dtype=torch.float64)).clamp(1, len(known) - 1))
+        w = (t - known[i - 1]) / (known[i] - known[i - 1])
+        total += float(values[i - 1] + w * (values[i] - values[i - 1]))
+    return total
+
+
+def main() -> None:
+    args = parse()
+    torch.set_num_threads(args.threads)
+    frames = args.current + 1 + args.steps
+    cfg = ModelConfig(d_model=64, num_heads=4, num_env_layers=3, num_time_layers=3, d_a=N_ACC * N_YAW,
+                      map_points=args.points, dropout=0.0, max_frames=frames)
+    torch.manual_seed(args.seed)
+    model = FoundationModel(cfg).eval()
+    sizes = RandomSceneSizes(scenes=1, agents=args.agents, frames=frames, polylines=args.polylines,
+                             points=args.points, attr_dim=cfg.map_attr_dim, valid_share=1.0)
+    batch = random_batch(sizes, seed=args.seed)
+    print(f"scene: {args.agents} agents x {args.rollouts} rollouts, {args.polylines} polylines x {args.points} "
+          f"points; D={cfg.d_model}, heads={cfg.num_heads}, L_env={cfg.num_env_layers}, "
+          f"L_time={cfg.num_time_layers}, d_a={cfg.d_a}; {args.steps} steps; threads={args.threads}")
+    timed_rollout(model, batch, args, 1, full=False)  # warm-up
+    cached, cached_tokens = timed_rollout(model, batch, args, args.steps, full=False)
+    print(f"cached          {args.steps:3d} steps: {cached:8.2f} s measured "
+          f"({1e3 * cached / args.steps:.0f} ms/step)")
+    full, tokens = timed_rollout(model, batch, args, args.full_steps, full=True)
+    same = torch.equal(tokens, cached_tokens[..., :args.full_steps])
+    print(f"full recompute  {args.full_steps:3d} steps: {full:8.2f} s measured (tokens equal to cached: {same})")
+    if args.full_steps < args.steps:
+        costs = {t: timed_rollout(model, batch, args, 1, full=True, current=t)[0] for t in args.probe_frames}
+        print("full recompute, one step at frame t: " + ", ".join(f"t={t}: {c:.2f} s" for t, c in costs.items()))
+        full = interpolated_total(costs, range(args.current, args.current + args.steps))
+        check = interpolated_total(costs, range(args.current, args.current + args.full_steps))
+        print(f"full recompute  {args.steps:3d} steps: ~ {full:.2f} s estimated (interpolated from the probes; "
+              f"the same interpolation gives {check:.2f} s for the {args.full_steps} steps measured above)")
+    again = timed_rollout(model, batch, args, args.steps, full=False)[0]
+    print(f"cached          {args.steps:3d} steps: {again:8.2f} s measured again "
+          f"({1e3 * again / args.steps:.0f} ms/step)")
+    how = "measured" if args.full_steps >= args.steps else "full recompute estimated"
+    print(f"speed-up cached vs full recompute: {full / max(cached, again):.1f}x with the slower cached run, "
+          f"{full / min(cached, again):.1f}x with the faster ({how})")
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,11 @@
+"""ARMA model: foundation trajectory generator, meta-action prediction and injection modules."""
+
+from arma.models.batch import ModelBatch
+from arma.models.cache import KVCache
+from arma.models.config import ModelConfig, ModelConfigError, model_config
+from arma.models.foundation import FoundationModel
+from arma.models.fusion import MapContext
+from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
+
+__all__ = ["FoundationModel", "KVCache", "MapContext", "MetaActionInjector", "MetaActionPredictor", "ModelBatch",
+           "ModelConfig", "ModelConfigError", "model_config"]

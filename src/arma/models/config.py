@@ -1,0 +1,104 @@
+"""Typed, validated sizes of the ARMA model (paper App. D.3: D = 64, 3 fusion and 3 temporal layers).
+
+:func:`model_config` builds a :class:`ModelConfig` from a Hydra/OmegaConf node or any mapping;
+every check fails at construction with a :class:`ModelConfigError` that names the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from arma.data.codes import AgentType, MapType, SignalState
+from arma.data.scene import DT
+
+ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
+KEY_PREFIX = "model"
+
+
+class ModelConfigError(ValueError):
+    """An invalid model size; the message starts with the offending key (``model.<name>``)."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes and switches of the foundation, meta-action prediction and injection modules."""
+
+    d_model: int = 64  # D, token width
+    num_heads: int = 4
+    position_head_ratio: float = 0.5  # share of heads rotated by 2D position; the rest by heading
+    num_env_layers: int = 3  # L_env, environment fusion repeats
+    num_time_layers: int = 3  # L_time, Attn4 causal temporal layers
+    num_meta_layers: int = 3  # Attn5 causal temporal layers of the meta-action predictor
+    d_a: int = 825  # control-token classes (tokens.vocab n_acc * n_yaw)
+    d_c: int = 8  # frame-level meta-action classes
+    hist_ma: bool = True  # feed shifted past meta-actions to the predictor
+    map_points: int = 20  # P, points per resampled polyline
+    map_attr_dim: int = 2  # A, scalar attributes per polyline
+    map_subgraph_layers: int = 2  # VectorNet subgraph depth
+    num_agent_types: int = len(AgentType)
+    num_map_types: int = max(MapType) + 1
+    num_signal_states: int = len(SignalState)
+    ffn_mult: int = 4  # FFN hidden width = ffn_mult * d_model
+    dropout: float = 0.1
+    rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
+    rope_time_base: float = 100.0  # θ_i = base^(-2i/d) of the 1D time RoPE (frame⁻¹)
+    dt: float = DT  # s, frame period (agent encoder's finite differences)
+    max_frames: int = 91  # KV-cache capacity (frames per scene window)
+    env_frame_chunk: int = 8  # frames fused at once (bounds memory); 0 = all frames together
+
+    def __post_init__(self) -> None:
+        for name in ("d_model", "num_heads", "num_env_layers", "num_time_layers", "num_meta_layers", "d_a",
+                     "d_c", "map_points", "map_subgraph_layers", "num_agent_types", "num_map_types",
+                     "num_signal_states", "ffn_mult", "max_frames"):
+            _require(name, getattr(self, name), getattr(self, name) >= 1, "must be a positive integer")
+        _require("map_points", self.map_points, self.map_points >= 2, "a polyline needs at least 2 points")
+        _require("map_attr_dim", self.map_attr_dim, self.map_attr_dim >= 0, "must be >= 0")
+        _require("env_frame_chunk", self.env_frame_chunk, self.env_frame_chunk >= 0, "must be >= 0")
+        _require("num_heads", self.num_heads, self.d_model % self.num_heads == 0,
+                 f"must divide model.d_model={self.d_model}")
+        _require("d_model", self.d_model, self.head_dim % ROPE_2D_BLOCK == 0,
+                 f"head width d_model / num_heads = {self.head_dim} must be a multiple of {ROPE_2D_BLOCK} "
+                 "for 2D RoPE")
+        position_heads = self.position_head_ratio * self.num_heads
+        _require("position_head_ratio", self.position_head_ratio,
+                 0.0 <= self.position_head_ratio <= 1.0 and abs(position_heads - round(position_heads)) < 1e-9,
+                 f"must be in [0, 1] and times model.num_heads={self.num_heads} give a whole number of heads")
+        _require("dropout", self.dropout, 0.0 <= self.dropout < 1.0, "must be in [0, 1)")
+        _require("rope_position_base", self.rope_position_base, self.rope_position_base > 1.0, "must be > 1")
+        _require("rope_time_base", self.rope_time_base, self.rope_time_base > 1.0, "must be > 1")
+        _require("dt", self.dt, self.dt > 0.0, "must be > 0")
+
+    @property
+    def head_dim(self) -> int:
+        """Width of one attention head."""
+        return self.d_model // self.num_heads
+
+    @property
+    def num_position_heads(self) -> int:
+        """Heads whose keys are rotated by 2D position (the others by heading, DRoPE)."""
+        return round(self.position_head_ratio * self.num_heads)
+
+
+def _require(name: str, value: Any, ok: bool, why: str) -> None:
+    """Raise :class:`ModelConfigError` naming ``model.<name>`` unless ``ok``."""
+    if not ok:
+        raise ModelConfigError(f"{KEY_PREFIX}.{name}={value!r}: {why}")
+
+
+def model_config(cfg: ModelConfig | Mapping[str, Any] | Any | None = None) -> ModelConfig:
+    """Typed model config from a ModelConfig, a mapping, a DictConfig or None (defaults)."""
+    if isinstance(cfg, ModelConfig):
+        return cfg
+    if cfg is None:
+        return ModelConfig()
+    values = dict(OmegaConf.to_container(cfg, resolve=True)) if OmegaConf.is_config(cfg) else dict(cfg)
+    names = {f.name for f in dataclasses.fields(ModelConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ModelConfigError(f"{KEY_PREFIX}.{unknown[0]}: unknown key (known: {sorted(names)})")
+    return ModelConfig(**values)

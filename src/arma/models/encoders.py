@@ -1,0 +1,77 @@
+"""Agent and map tokenisers (paper App. B.1, B.2): pose-free features, poses enter only through RoPE."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from arma.models.batch import STATE_HEADING, STATE_SPEED
+from arma.models.config import ModelConfig
+from arma.models.layers import mlp
+
+AGENT_FEATURES = ("speed", "length", "width", "height", "acceleration", "yaw_rate", "has_previous")
+VECTOR_FEATURES = 4  # a polyline segment: start (x, y), end (x, y) in the polyline's local frame
+
+
+def agent_features(state: Tensor, size: Tensor, valid: Tensor, dt: float) -> Tensor:
+    """Per-frame scalars invariant to the scene frame. state [B, N, F, 4], size [B, N, 3], valid [B, N, F].
+
+    Returns [B, N, F, 7] (AGENT_FEATURES); the finite differences use the previous frame of the window.
+    """
+    prev = torch.cat((state[:, :, :1], state[:, :, :-1]), dim=2)  # [B, N, F, 4]
+    has_prev = torch.cat((torch.zeros_like(valid[:, :, :1]), valid[:, :, :-1]), dim=2) & valid  # [B, N, F]
+    gate = has_prev.to(state.dtype)
+    speed = state[..., STATE_SPEED]
+    dheading = state[..., STATE_HEADING] - prev[..., STATE_HEADING]
+    yaw_rate = torch.atan2(dheading.sin(), dheading.cos()) / dt * gate
+    acceleration = (speed - prev[..., STATE_SPEED]) / dt * gate
+    dims = size[:, :, None, :].expand(*speed.shape, size.shape[-1])  # [B, N, F, 3]
+    return torch.cat((speed[..., None], dims, acceleration[..., None], yaw_rate[..., None], gate[..., None]),
+                     dim=-1)
+
+
+class AgentEncoder(nn.Module):
+    """MLP over per-frame scalars plus an agent-type embedding -> agent tokens."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = mlp(len(AGENT_FEATURES), cfg.d_model, cfg.d_model)
+        self.type_embed = nn.Embedding(cfg.num_agent_types, cfg.d_model)
+        self.dt = cfg.dt
+
+    def forward(self, state: Tensor, size: Tensor, agent_type: Tensor, valid: Tensor) -> Tensor:
+        """state [B, N, F, 4], size [B, N, 3], agent_type [B, N], valid [B, N, F] -> [B, N, F, D]."""
+        features = agent_features(state, size, valid, self.dt)
+        return self.mlp(features) + self.type_embed(agent_type)[:, :, None, :]
+
+
+class SubgraphLayer(nn.Module):
+    """VectorNet subgraph layer: per-vector MLP, concatenated with its max-pool over the polyline."""
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.mlp = mlp(d_model, d_model, d_model // 2, norm_input=True)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """x [B, K, V, D] -> [B, K, V, D]."""
+        h = self.mlp(x)  # [B, K, V, D/2]
+        return torch.cat((h, h.amax(dim=-2, keepdim=True).expand_as(h)), dim=-1)
+
+
+class MapEncoder(nn.Module):
+    """Polyline tokens: subgraph over local-frame segments + type embedding + attribute MLP."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.vector_in = nn.Linear(VECTOR_FEATURES, cfg.d_model)
+        self.subgraph = nn.ModuleList(SubgraphLayer(cfg.d_model) for _ in range(cfg.map_subgraph_layers))
+        self.type_embed = nn.Embedding(cfg.num_map_types, cfg.d_model)
+        self.attr_mlp = mlp(cfg.map_attr_dim, cfg.d_model, cfg.d_model) if cfg.map_attr_dim else None
+
+    def forward(self, points: Tensor, map_type: Tensor, attr: Tensor) -> Tensor:
+        """points [B, K, P, 2] (local frame), map_type [B, K], attr [B, K, A] -> [B, K, D]."""
+        h = self.vector_in(torch.cat((points[:, :, :-1], points[:, :, 1:]), dim=-1))  # [B, K, P-1, D]
+        for layer in self.subgraph:
+            h = layer(h)
+        tokens = h.amax(dim=-2) + self.type_embed(map_type)  # [B, K, D]
+        return tokens if self.attr_mlp is None else tokens + self.attr_mlp(attr)

@@ -1,0 +1,182 @@
+"""Closed-loop generation: sample every agent's control token, integrate, feed the new state back.
+
+Cached mode encodes the map (and its map↔map fusion) once per scene and keeps the temporal layers'
+keys / values, so one step costs one frame of environment fusion plus one temporal query per agent.
+``full_recompute`` re-runs the whole model over frames 0..t at every step: the reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from arma.models.batch import ModelBatch
+from arma.models.cache import KVCache
+from arma.models.foundation import FoundationModel
+from arma.models.fusion import MapContext
+from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
+from arma.rollout.buffers import RolloutBuffers, make_buffers
+from arma.rollout.meta_source import MetaSource
+from arma.rollout.sampling import SamplingConfig, draw_uniform, sample_tokens
+
+StepFn = Callable[[Tensor, Tensor], Tensor]  # (state [..., 4], token [...]) -> next state [..., 4]
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """R rollouts of ``num_steps`` frames after ``current_index``."""
+
+    num_rollouts: int = 32
+    num_steps: int = 80
+    current_index: int = 10
+    full_recompute: bool = False
+    keep_logits: bool = False
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> RolloutConfig:
+        """From a config dict with an optional ``sampling`` sub-dict."""
+        values = dict(values)
+        sampling = SamplingConfig.from_mapping(values.pop("sampling", None))
+        return cls(**values, sampling=sampling)
+
+
+@dataclass
+class RolloutResult:
+    """Generated frames of B scenes × R rollouts (history frames 0..current included)."""
+
+    states: Tensor  # [B, R, N, current + 1 + S, 4]
+    valid: Tensor  # [B, R, N, current + 1 + S] bool
+    tokens: Tensor  # [B, R, N, S] long, -1 for agents not simulated
+    meta_actions: Tensor  # [B, R, N, S] long, c_t fed at each generated step (-1 = none)
+    logits: Tensor | None  # [B, R, N, S, d_a] when keep_logits
+
+
+@dataclass
+class _Caches:
+    """Per-run incremental state of cached mode."""
+
+    map_ctx: MapContext
+    history: list[KVCache]
+    meta: list[KVCache] | None
+
+
+@contextmanager
+def _eval_mode(modules: list[nn.Module]) -> Iterator[None]:
+    """Modules in eval mode and no autograd inside; training flags restored after."""
+    flags = [m.training for m in modules]
+    for m in modules:
+        m.eval()
+    try:
+        with torch.inference_mode():
+            yield
+    finally:
+        for m, flag in zip(modules, flags, strict=True):
+            m.train(flag)
+
+
+class RolloutEngine:
+    """Runs the foundation (plus optional meta-action modules) closed loop."""
+
+    def __init__(self, foundation: FoundationModel, step_fn: StepFn, cfg: RolloutConfig | None = None,
+                 predictor: MetaActionPredictor | None = None, injector: MetaActionInjector | None = None) -> None:
+        self.foundation, self.step_fn, self.cfg = foundation, step_fn, cfg or RolloutConfig()
+        self.predictor, self.injector = predictor, injector
+        frames = self.cfg.current_index + 1 + self.cfg.num_steps
+        if frames > foundation.cfg.max_frames:
+            raise ValueError(f"rollout needs {frames} frames > model.max_frames={foundation.cfg.max_frames}")
+
+    def run(self, batch: ModelBatch, meta_actions: Tensor | None = None, meta_source: Tensor | None = None,
+            generator: torch.Generator | None = None) -> RolloutResult:
+        """Generate. meta_actions [B, N, T] labels (history, or all frames for GIVEN), meta_source [B, N]."""
+        cfg = self.cfg
+        buf = make_buffers(batch, cfg.num_rollouts, cfg.current_index, cfg.num_steps, meta_actions, meta_source)
+        self._check_sources(buf.source)
+        modules = [m for m in (self.foundation, self.predictor, self.injector) if m is not None]
+        tokens: list[Tensor] = []
+        logits: list[Tensor] = []
+        with _eval_mode(modules):
+            caches = None if cfg.full_recompute else self._new_caches(batch, buf)
+            for frame in range(cfg.current_index, cfg.current_index + cfg.num_steps):
+                step_logits = self._step(buf, frame, caches, generator)
+                tokens.append(self._advance(buf, frame, step_logits, generator))
+                if cfg.keep_logits:
+                    logits.append(step_logits)
+        return self._result(batch.agent_state.shape[0], buf, tokens, logits)
+
+    def _check_sources(self, source: Tensor) -> None:
+        """Fail early when a meta-action source has no module to serve it."""
+        if (source != MetaSource.NONE).any() and self.injector is None:
+            raise ValueError("meta_source GIVEN / PREDICTED needs a MetaActionInjector")
+        if (source == MetaSource.PREDICTED).any() and self.predictor is None:
+            raise ValueError("meta_source PREDICTED needs a MetaActionPredictor")
+
+    def _uses_predictor(self, buf: RolloutBuffers) -> bool:
+        """Whether some agent samples its meta-action from the predictor."""
+        return self.predictor is not None and bool((buf.source == MetaSource.PREDICTED).any())
+
+    def _new_caches(self, batch: ModelBatch, buf: RolloutBuffers) -> _Caches:
+        """Map context encoded once per scene, then shared by its R rollouts; empty KV caches."""
+        map_ctx = self.foundation.encode_map(batch).repeat_scenes(self.cfg.num_rollouts)
+        rows, agents = buf.batch.agent_type.shape
+        like = buf.batch.agent_state
+        meta = self.predictor.new_cache(rows, agents, like) if self._uses_predictor(buf) else None
+        return _Caches(map_ctx=map_ctx, history=self.foundation.new_cache(rows, agents, like), meta=meta)
+
+    def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None,
+              generator: torch.Generator | None) -> Tensor:
+        """Token logits of ``frame`` [B*R, N, d_a]; samples c_frame first for PREDICTED agents."""
+        incremental = caches is not None and frame > self.cfg.current_index
+        first = frame if incremental else 0
+        work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
+        env = self.foundation.encode_frames(work, first, frame + 1, None if caches is None else caches.map_ctx)
+        keys = buf.batch.agent_keys()[:, :, first:frame + 1]  # [B*R, N, F]
+        if self._uses_predictor(buf):
+            meta_logits = self._meta_logits(buf, env, keys, frame, caches, incremental)
+            self._sample_meta(buf, frame, meta_logits, generator)
+        injections = None if self.injector is None else self.injector(buf.meta[:, :, first:frame + 1])
+        history = None if caches is None else caches.history
+        return self.foundation.decode_history(env, injections, keys, history)[:, :, -1]
+
+    def _meta_logits(self, buf: RolloutBuffers, env: Tensor, keys: Tensor, frame: int, caches: _Caches | None,
+                     incremental: bool) -> Tensor:
+        """Meta-action logits of ``frame`` [B*R, N, d_c] (env holds frame alone when incremental, else 0..frame)."""
+        assert self.predictor is not None
+        if incremental:
+            assert caches is not None and caches.meta is not None
+            return self.predictor.step(env, buf.meta[:, :, frame - 1], keys, caches.meta)[:, :, -1]
+        meta_cache = None if caches is None else caches.meta
+        return self.predictor(env, buf.meta[:, :, :frame + 1], keys, meta_cache)[:, :, -1]
+
+    def _sample_meta(self, buf: RolloutBuffers, frame: int, logits: Tensor, generator: torch.Generator | None) -> None:
+        """Write sampled c_frame for PREDICTED agents into the meta buffer."""
+        uniform = draw_uniform(tuple(logits.shape[:2]), generator, logits.device)
+        sampled = sample_tokens(logits, self.cfg.sampling, uniform)  # [B*R, N]
+        predicted = buf.source == MetaSource.PREDICTED
+        buf.meta[:, :, frame] = torch.where(predicted, sampled, buf.meta[:, :, frame])
+
+    def _advance(self, buf: RolloutBuffers, frame: int, logits: Tensor, generator: torch.Generator | None) -> Tensor:
+        """Sample tokens of ``frame``, integrate simulated agents into ``frame + 1``. Returns [B*R, N]."""
+        uniform = draw_uniform(tuple(logits.shape[:2]), generator, logits.device)
+        tokens = sample_tokens(logits, self.cfg.sampling, uniform)  # [B*R, N]
+        state = buf.batch.agent_state
+        nxt = self.step_fn(state[:, :, frame], tokens)  # [B*R, N, 4]
+        state[:, :, frame + 1] = torch.where(buf.simulated[..., None], nxt.to(state.dtype), state[:, :, frame + 1])
+        return torch.where(buf.simulated, tokens, torch.full_like(tokens, -1))
+
+    def _result(self, scenes: int, buf: RolloutBuffers, tokens: list[Tensor],
+                logits: list[Tensor]) -> RolloutResult:
+        """Stack the steps and split B*R into [B, R]."""
+        split = (scenes, self.cfg.num_rollouts)
+        start = self.cfg.current_index
+        kept = torch.stack(logits, dim=2).unflatten(0, split) if logits else None
+        return RolloutResult(states=buf.batch.agent_state.unflatten(0, split),
+                             valid=buf.batch.agent_valid.unflatten(0, split),
+                             tokens=torch.stack(tokens, dim=2).unflatten(0, split),
+                             meta_actions=buf.meta[:, :, start:start + self.cfg.num_steps].unflatten(0, split),
+                             logits=kept)

@@ -1,0 +1,132 @@
+"""Closed-loop rollouts: cached == full recompute, sampling rules, integration, meta-action sources."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from arma.models import FoundationModel, MetaActionInjector, MetaActionPredictor, ModelBatch, ModelConfig
+from arma.models.random_batch import RandomSceneSizes, random_batch
+from arma.rollout import MetaSource, RolloutConfig, RolloutEngine, SamplingConfig, filter_logits, sample_tokens
+from arma.rollout.euler import control_table, euler_step_fn
+
+CURRENT, STEPS, ROLLOUTS = 10, 4, 3
+N_ACC, N_YAW = 3, 3
+SIZES = RandomSceneSizes(scenes=2, agents=3, frames=CURRENT + 1 + STEPS, polylines=4, points=4, attr_dim=1,
+                         valid_share=0.8)
+CFG = ModelConfig(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1,
+                  d_a=N_ACC * N_YAW, map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0,
+                  max_frames=CURRENT + 1 + STEPS, env_frame_chunk=4)
+STEP_FN = euler_step_fn(control_table(N_ACC, N_YAW, acc_max=3.0, yaw_max=0.5), dt=CFG.dt)
+
+
+@pytest.fixture(scope="module")
+def nets() -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
+    torch.manual_seed(0)
+    return FoundationModel(CFG), MetaActionPredictor(CFG), MetaActionInjector(CFG)
+
+
+@pytest.fixture(scope="module")
+def batch() -> ModelBatch:
+    scene = random_batch(SIZES, seed=2)
+    scene.agent_valid[0, 0, CURRENT] = False  # one agent not simulated
+    return scene
+
+
+def rollout(nets: tuple, batch: ModelBatch, full: bool, source: MetaSource = MetaSource.NONE,
+            seed: int = 7, **sampling: float) -> object:
+    found, pred, inj = nets
+    cfg = RolloutConfig(num_rollouts=ROLLOUTS, num_steps=STEPS, current_index=CURRENT, full_recompute=full,
+                        keep_logits=True, sampling=SamplingConfig(**sampling))
+    engine = RolloutEngine(found, STEP_FN, cfg, predictor=pred, injector=inj)
+    meta = torch.randint(0, CFG.d_c, batch.agent_valid.shape, generator=torch.Generator().manual_seed(4))
+    sources = torch.full(batch.agent_type.shape, int(source))
+    return engine.run(batch, meta, sources, generator=torch.Generator().manual_seed(seed))
+
+
+@pytest.mark.parametrize("source", list(MetaSource))
+def test_cached_matches_full_recompute(nets: tuple, batch: ModelBatch, source: MetaSource) -> None:
+    cached = rollout(nets, batch, full=False, source=source)
+    full = rollout(nets, batch, full=True, source=source)
+    torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)
+    assert torch.equal(cached.tokens, full.tokens)
+    assert torch.equal(cached.meta_actions, full.meta_actions)
+    torch.testing.assert_close(cached.states, full.states)
+
+
+def test_rollouts_are_seeded_and_diverse(nets: tuple, batch: ModelBatch) -> None:
+    a, b = rollout(nets, batch, full=False, seed=1), rollout(nets, batch, full=False, seed=1)
+    c = rollout(nets, batch, full=False, seed=2)
+    assert torch.equal(a.tokens, b.tokens)
+    assert not torch.equal(a.tokens, c.tokens)
+    assert not torch.equal(a.tokens[:, 0], a.tokens[:, 1])  # R rollouts of one scene differ
+
+
+def test_states_follow_the_step_function(nets: tuple, batch: ModelBatch) -> None:
+    out = rollout(nets, batch, full=False)
+    states, tokens, valid = out.states, out.tokens, out.valid  # [B, R, N, T, 4], [B, R, N, S]
+    simulated = batch.agent_mask & batch.agent_valid[:, :, CURRENT]  # [B, N]
+    sim = simulated[:, None].expand_as(tokens[..., 0])
+    for s in range(STEPS):
+        t = CURRENT + s
+        expected = STEP_FN(states[..., t, :], tokens[..., s])
+        torch.testing.assert_close(states[..., t + 1, :][sim], expected[sim])
+    assert (tokens[~sim] == -1).all() and not valid[..., CURRENT + 1:][~sim].any()
+    assert valid[..., CURRENT + 1:][sim].all()
+    torch.testing.assert_close(states[:, 0, :, :CURRENT + 1], batch.agent_state[:, :, :CURRENT + 1])
+
+
+def test_logged_future_is_not_read(nets: tuple, batch: ModelBatch) -> None:
+    ref = rollout(nets, batch, full=False)
+    state = batch.agent_state.clone()
+    state[:, :, CURRENT + 1:] += 100.0
+    out = rollout(nets, dataclasses.replace(batch, agent_state=state), full=False)
+    assert torch.equal(out.tokens, ref.tokens)
+
+
+def test_given_meta_actions_are_injected(nets: tuple, batch: ModelBatch) -> None:
+    found, pred, inj = nets
+    with torch.no_grad():
+        for table in inj.tables:
+            table.weight[:CFG.d_c].normal_()
+    none = rollout(nets, batch, full=False, source=MetaSource.NONE)
+    given = rollout(nets, batch, full=False, source=MetaSource.GIVEN)
+    assert (none.meta_actions == -1).all() and (given.meta_actions >= 0).all()
+    assert (given.logits - none.logits).abs().max() > 1e-3
+
+
+def test_greedy_and_filters() -> None:
+    logits = torch.tensor([[0.0, 2.0, 1.0, -1.0], [3.0, 0.0, 0.0, 2.9]])
+    u = torch.tensor([0.999, 0.999], dtype=torch.float64)
+    greedy = logits.argmax(-1)
+    assert torch.equal(sample_tokens(logits, SamplingConfig(temperature=0.0), u), greedy)
+    assert torch.equal(sample_tokens(logits, SamplingConfig(top_k=1), u), greedy)
+    assert torch.equal(sample_tokens(logits, SamplingConfig(top_p=1e-3), u), greedy)
+    kept = torch.isfinite(filter_logits(logits, SamplingConfig(top_k=2)))
+    assert kept.sum(-1).tolist() == [2, 2] and kept[1, 3]
+    nucleus = torch.isfinite(filter_logits(logits, SamplingConfig(top_p=0.6)))
+    assert nucleus[1].tolist() == [True, False, False, True]  # 3.0 alone holds < 0.6
+    with pytest.raises(ValueError, match=r"sampling\.top_p"):
+        SamplingConfig(top_p=0.0)
+
+
+def test_sampling_frequencies_match_probabilities() -> None:
+    logits = torch.log(torch.tensor([0.1, 0.6, 0.3]))
+    u = torch.rand(20000, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    counts = torch.bincount(sample_tokens(logits.expand(20000, 3), SamplingConfig(), u), minlength=3) / 20000
+    torch.testing.assert_close(counts, torch.tensor([0.1, 0.6, 0.3]), atol=0.02, rtol=0)
+
+
+def test_missing_modules_and_capacity_fail_early(nets: tuple, batch: ModelBatch) -> None:
+    found = nets[0]
+    engine = RolloutEngine(found, STEP_FN, RolloutConfig(num_rollouts=1, num_steps=STEPS, current_index=CURRENT))
+    with pytest.raises(ValueError, match="MetaActionInjector"):
+        engine.run(batch, torch.zeros_like(batch.agent_valid, dtype=torch.long),
+                   torch.full(batch.agent_type.shape, int(MetaSource.GIVEN)))
+    with pytest.raises(ValueError, match="meta_actions"):
+        RolloutEngine(found, STEP_FN, RolloutConfig(num_steps=STEPS, current_index=CURRENT),
+                      injector=nets[2]).run(batch, None, torch.full(batch.agent_type.shape, int(MetaSource.GIVEN)))
+    with pytest.raises(ValueError, match=r"model\.max_frames"):
+        RolloutEngine(found, STEP_FN, RolloutConfig(num_steps=STEPS + 1, current_index=CURRENT))
