@@ -1,0 +1,16 @@
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: "best-epoch{epoch:03d}-step{step:06d}"
+  monitor: val/loss
+  mode: min
+  save_top_k: 1
+  save_last: true
+  auto_insert_metric_name: false
+rich_progress_bar:
+  _target_: lightning.pytorch.callbacks.RichProgressBar
+metrics_json:
+  _target_: arma.training.callbacks.MetricsJson
+  path: ${paths.output_dir}/metrics.json
+rng_state:
+  _target_: arma.training.callbacks.RngState

@@ -1,0 +1,5 @@
+trainer:
+  max_epochs: 1
+  limit_train_batches: 10
+  limit_val_batches: 2
+  profiler: simple

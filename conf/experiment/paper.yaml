@@ -1,0 +1,12 @@
+# @package _global_
+# Paper settings (App. D.3): D = 64, 3 fusion and 3 temporal layers, Adan lr 1e-2, 64 scenes per batch
+# (8 per GPU on 8 GPUs), on WOMD.
+defaults:
+  - override /data: womd
+  - override /trainer: ddp_gpu
+loader:
+  batch_size: 8
+  num_workers: 8
+  limit_scenes: {train: null, val: null, test: null}
+trainer:
+  max_epochs: 32

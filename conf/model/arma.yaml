@@ -1,0 +1,20 @@
+# Model sizes (paper App. D.3: D = 64, environment fusion x3, three temporal layers).
+d_model: 64
+num_heads: 4
+position_head_ratio: 0.5       # heads rotated by 2D position; the others by heading (DRoPE)
+num_env_layers: 3
+num_time_layers: 3
+num_meta_layers: 3
+d_a: null                      # filled from the token vocabulary (tokens.vocab n_acc * n_yaw)
+d_c: 8
+hist_ma: true                  # meta-action predictor sees the shifted past meta-actions
+map_points: ${preprocess.map.num_points}
+map_attr_dim: 2
+map_subgraph_layers: 2
+ffn_mult: 4
+dropout: 0.1
+rope_position_base: 100.0
+rope_time_base: 100.0
+dt: ${tokens.dt}
+max_frames: 91
+env_frame_chunk: 8

@@ -1,0 +1,33 @@
+# python train.py [stage=foundation] [trainer=ddp_cpu] [logger=wandb] [experiment=...] [debug=...]
+# Defaults order decides what overrides what: this file (_self_) first, then the groups, then
+# experiment and debug last, so an experiment or debug preset overrides everything above it.
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - data: sumo
+  - tokens: ctra
+  - labels: default
+  - preprocess: default
+  - model: arma
+  - stage: foundation
+  - trainer: cpu
+  - logger: csv
+  - callbacks: default
+  - experiment: null
+  - debug: null
+
+task_name: train
+seed: 0
+# Resume: a checkpoint path, or "last" with hydra.run.dir=<the run's output dir>.
+ckpt_path: null
+train: true
+test: false
+
+loader:
+  batch_size: 8          # scenes per batch and process (paper: 64 on 8 GPUs)
+  num_workers: 0         # DataLoader worker processes
+  limit_scenes:          # first N scenes of a split (null = all)
+    train: null
+    val: 256
+    test: null

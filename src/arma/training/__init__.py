@@ -1,0 +1,1 @@
+"""Training: the DataModule over the preprocessing cache, the stages (LightningModules), run helpers."""

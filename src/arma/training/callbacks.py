@@ -1,0 +1,80 @@
+"""Run-level callbacks: the ``metrics.json`` summary of every run."""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+
+from arma.utils.atomic import write_json_atomic
+
+
+def _scalars(metrics: dict[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in sorted(metrics.items()) if getattr(v, "numel", lambda: 1)() == 1}
+
+
+class MetricsJson(Callback):
+    """Writes the last logged metrics, the step, the epoch and the best checkpoint to ``path``.
+
+    Rank 0 writes ``path``; with several processes every rank also writes ``<stem>.rank<r>.json`` so runs can
+    check that ranks agree.
+    """
+
+    def __init__(self, path: str):
+        self.path = Path(path)
+        self.sections: dict[str, dict[str, float]] = {}
+        self.train_seconds = 0.0
+        self._t0 = 0.0
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t0 = time.perf_counter()
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.train_seconds = time.perf_counter() - self._t0
+
+    def _write(self, trainer: L.Trainer, section: str) -> None:
+        self.sections[section] = _scalars(trainer.callback_metrics)
+        ckpt = next((c for c in trainer.callbacks if isinstance(c, ModelCheckpoint)), None)
+        summary = {
+            **self.sections, "global_step": trainer.global_step, "epoch": trainer.current_epoch,
+            "world_size": trainer.world_size, "train_seconds": round(self.train_seconds, 3),
+            "best_checkpoint": ckpt.best_model_path if ckpt else None,
+            "best_score": float(ckpt.best_model_score) if ckpt and ckpt.best_model_score is not None else None,
+        }
+        if trainer.world_size > 1:
+            write_json_atomic(self.path.with_name(f"{self.path.stem}.rank{trainer.global_rank}.json"), summary)
+        if trainer.is_global_zero:
+            write_json_atomic(self.path, summary)
+
+    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._write(trainer, "fit")
+
+    def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._write(trainer, "test")
+
+
+class RngState(Callback):
+    """Saves the Python, numpy and torch random states in checkpoints and restores them on resume, so dropout
+    and sampling continue exactly where an interrupted run stopped."""
+
+    def state_dict(self) -> dict[str, Any]:
+        name, keys, pos, has_gauss, gauss = np.random.get_state()
+        numpy_state = (name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, gauss)
+        return {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        random.setstate(state_dict["python"])
+        name, keys, pos, has_gauss, gauss = state_dict["numpy"]
+        np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+        torch.set_rng_state(state_dict["torch"])
+
+
+def read_metrics(path: str | Path) -> dict[str, Any]:
+    return json.loads(Path(path).read_text())

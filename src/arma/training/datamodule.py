@@ -1,0 +1,69 @@
+"""LightningDataModule over the preprocessing caches of a prepared dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+from omegaconf import DictConfig
+from torch.utils.data import DataLoader
+
+from arma.preprocess.cache import cache_dir, cache_key
+from arma.training.collate import collate_samples
+from arma.training.dataset import CacheDataset
+from arma.training.sampler import EpochShuffleSampler
+
+SPLITS = ("train", "val", "test")
+
+
+def split_caches(cfg: DictConfig) -> dict[str, Path]:
+    """Cache folder of each split for this config; a missing one fails with the command that builds it."""
+    root = Path(cfg.paths.data_dir) / cfg.data.name
+    out = {}
+    for split in SPLITS:
+        if split not in cfg.data.splits:
+            continue
+        path = cache_dir(root / split, cfg)
+        if not path.is_dir():
+            raise FileNotFoundError(
+                f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess "
+                f"config (key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the "
+                "same tokens.* / labels.* / preprocess.* overrides")
+        out[split] = path
+    return out
+
+
+class ArmaDataModule(L.LightningDataModule):
+    """Padded batches of cached samples; shuffling is seeded, so CPU runs repeat exactly."""
+
+    def __init__(self, caches: dict[str, Path], batch_size: int, num_workers: int, seed: int,
+                 limit_scenes: dict[str, int | None] | None = None):
+        super().__init__()
+        self.caches = caches
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.seed = seed
+        self.limit_scenes = limit_scenes or {}
+        self.datasets: dict[str, CacheDataset] = {}
+
+    def setup(self, stage: str | None = None) -> None:
+        for split, path in self.caches.items():
+            if split not in self.datasets:
+                self.datasets[split] = CacheDataset(path, self.limit_scenes.get(split))
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        if split not in self.datasets:
+            raise KeyError(f"data.splits has no {split!r} split")
+        data = self.datasets[split]
+        return DataLoader(
+            data, batch_size=self.batch_size, sampler=EpochShuffleSampler(data, self.seed) if shuffle else None,
+            num_workers=self.num_workers, collate_fn=collate_samples, persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)

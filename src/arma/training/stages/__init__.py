@@ -1,0 +1,1 @@
+"""Training stages (paper §4): foundation; meta and joint build on it."""
