@@ -18,7 +18,8 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/python prepare.py data=sumo
-	$(BIN)/python -m arma.viz.render_scene data=sumo split=val index=0 out=outputs/demo/scene.png
+	$(BIN)/python -m arma.data.report data/sumo
+	$(BIN)/python -m arma.viz.render data/sumo/val --index 0 --out outputs/demo/scene.png
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

@@ -21,12 +21,12 @@ GOAL_SCENES_PER_S = 5.0
 
 def measure(num_workers: int, out: Path) -> tuple[int, float]:
     overrides = ["data=sumo", f"num_workers={num_workers}", f"paths.data_dir={out}",
-                 "data.splits={bench: {networks: 2, sims_per_network: 1}}", "data.sim.duration=240"]
+                 "data.splits.val.networks=2", "data.sim.duration=240"]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("prepare", overrides=overrides)
     check_config(cfg)
     t0 = time.perf_counter()
-    summary = prepare_split(cfg, "bench", out / "bench")
+    summary = prepare_split(cfg, "val", out / "val")
     return summary["scenes"], time.perf_counter() - t0
 
 

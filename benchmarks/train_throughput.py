@@ -3,7 +3,8 @@
 Runs `train.py` (foundation stage, default model sizes, data=sumo_tiny unless given) for a fixed number of
 batches without validation, once on one process and once with `trainer=ddp_cpu`, and prints agent-frames/s,
 peak resident memory and the 2-vs-1 ratio measured in this run (goal >= 1.6x).
-Run: `python benchmarks/train_throughput.py [data=sumo] [batches]` after `python prepare.py data=...`.
+Run: `python benchmarks/train_throughput.py [override ...] [batches]` (e.g. `data=sumo loader.batch_size=2 2`)
+after `python prepare.py data=...`.
 """
 
 from __future__ import annotations
@@ -20,13 +21,13 @@ ROOT = Path(__file__).resolve().parents[1]
 _DDP_VARS = ("LOCAL_RANK", "RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT", "NODE_RANK")
 
 
-def run(trainer: str, data: str, batches: int, out: Path) -> dict:
+def run(trainer: str, overrides: list[str], batches: int, out: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in _DDP_VARS}
     cmd = [sys.executable, "-c", "import resource, runpy, sys; sys.argv = sys.argv[1:]; "
            "exec(\"try:\\n runpy.run_path(sys.argv[0], run_name='__main__')\\nexcept SystemExit:\\n pass\"); "
            "print('PEAK_RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "
            "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)",
-           str(ROOT / "train.py"), data, f"trainer={trainer}", f"hydra.run.dir={out}", "trainer.max_epochs=1",
+           str(ROOT / "train.py"), *overrides, f"trainer={trainer}", f"hydra.run.dir={out}", "trainer.max_epochs=1",
            f"trainer.limit_train_batches={batches}", "trainer.limit_val_batches=0", "logger=csv",
            "~callbacks.rich_progress_bar", "callbacks.model_checkpoint.monitor=null"]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
@@ -42,12 +43,12 @@ def run(trainer: str, data: str, batches: int, out: Path) -> dict:
 
 
 def main() -> None:
-    data = next((a for a in sys.argv[1:] if a.startswith("data=")), "data=sumo_tiny")
+    overrides = [a for a in sys.argv[1:] if "=" in a] or ["data=sumo_tiny"]
     batches = int(next((a for a in sys.argv[1:] if a.isdigit()), "6"))
     results = {}
     for trainer in ("cpu", "ddp_cpu"):
         with tempfile.TemporaryDirectory(prefix="arma-train-bench-") as tmp:
-            results[trainer] = r = run(trainer, data, batches, Path(tmp))
+            results[trainer] = r = run(trainer, overrides, batches, Path(tmp))
         print(f"{trainer:8s}: {r['agent_frames']:.0f} agent-frames in {r['seconds']:.1f} s = "
               f"{r['rate']:.0f} agent-frames/s, peak RSS {r['peak_rss_mb']:.0f} MB")
     print(f"DDP 2 processes vs 1: {results['ddp_cpu']['rate'] / results['cpu']['rate']:.2f}x "

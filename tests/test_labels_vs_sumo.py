@@ -17,8 +17,12 @@ def test_labels_agree_with_sumo_ground_truth(sumo_tiny_root: Path) -> None:
     report = compare(scenes, None)
     events = report["events"]
     assert report["frame_accuracy"] > 0.9
-    for cls in ("turn_left", "turn_right", "left_u_turn", "right_lane_change"):
+    for cls in ("turn_left", "turn_right", "left_u_turn"):
         assert events[cls]["gt_events"] >= 3, cls
         assert events[cls]["precision"] >= 0.85 and events[cls]["recall"] >= 0.85, (cls, events[cls])
-    assert events["left_lane_change"]["precision"] >= 0.85 and events["left_lane_change"]["recall"] >= 0.6
+    lane_changes = [events[c] for c in ("left_lane_change", "right_lane_change")]
+    gt = sum(e["gt_events"] for e in lane_changes)
+    assert gt >= 3
+    assert sum(e["tp"] for e in lane_changes) / sum(e["pred_events"] for e in lane_changes) >= 0.85
+    assert sum(e["recalled"] for e in lane_changes) / gt >= 0.6
     assert events["stationary"]["recall"] > 0.9

@@ -112,7 +112,10 @@ def test_tracks_are_physically_sane(sumo_tiny_root: Path) -> None:
         jumps += int((pair & vehicle & (step > allowed)).sum())
         vru_jumps += int((pair & ~vehicle & (step > allowed)).sum())
         vru_frames += int((pair & ~vehicle).sum())
-        fast = pair & vehicle & (speed[:, :-1] > 3.0)
+        # Inside junctions SUMO steers the front bumper along the turn, so in tight turns the box center's
+        # path deviates from the heading by up to ~25 deg: the heading check covers the frames on normal lanes.
+        on_road = scene.extras["sumo_conn_dir"][:, :-1] == 0
+        fast = pair & vehicle & on_road & (speed[:, :-1] > 3.0)
         d = np.diff(st[:, :, X:Y + 1], axis=1)
         motion = np.arctan2(d[..., 1], d[..., 0])
         err = np.abs((motion - st[:, :-1, HEADING] + np.pi) % (2 * np.pi) - np.pi)
@@ -148,7 +151,8 @@ def test_lane_change_ground_truth_is_consistent(sumo_tiny_root: Path) -> None:
 
 def test_generation_is_deterministic(sumo_tiny_root: Path, tmp_path: Path) -> None:
     run_script("prepare.py", "data=sumo_tiny", f"paths.data_dir={tmp_path}", "num_workers=1",
-               "data.splits={val: {networks: 1, sims_per_network: 1}}", f"hydra.run.dir={tmp_path}/hydra")
+               "~data.splits.train", "~data.splits.test", "preprocess.enabled=false", f"hydra.run.dir={tmp_path}/hydra")
+    assert not (tmp_path / "sumo_tiny" / "train").exists()
     ours = scene_files(tmp_path / "sumo_tiny" / "val")
     ref = scene_files(sumo_tiny_root / "sumo_tiny" / "val")
     assert [p.name for p in ours] == [p.name for p in ref]
@@ -200,3 +204,13 @@ def test_report_table_lists_every_split(sumo_tiny_root: Path) -> None:
     assert len(table) == 2 + len(SPLITS)
     scenes = {row.split("|")[1].strip(): int(row.split("|")[2]) for row in table[2:]}
     assert scenes == {s: len(scene_files(sumo_tiny_root / "sumo_tiny" / s)) for s in SPLITS}
+
+
+def test_shards_of_another_config_are_regenerated(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    shutil.copytree(sumo_tiny_root / "sumo_tiny", root / "sumo_tiny")
+    run_script("prepare.py", "data=sumo_tiny", f"paths.data_dir={root}", "data.window.egos_per_window=1",
+               "~data.splits.train", "~data.splits.test", "preprocess.enabled=false", f"hydra.run.dir={tmp_path}/h")
+    summary = json.loads((root / "sumo_tiny" / "val" / "summary.json").read_text())
+    assert summary["skipped_shards"] == 0
+    assert summary["scenes"] < len(scene_files(sumo_tiny_root / "sumo_tiny" / "val"))

@@ -14,3 +14,5 @@ metrics_json:
   path: ${paths.output_dir}/metrics.json
 rng_state:
   _target_: arma.training.callbacks.RngState
+cpu_threads:
+  _target_: arma.training.callbacks.CpuThreads

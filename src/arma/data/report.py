@@ -16,11 +16,12 @@ def dataset_table(dataset_dir: str | Path) -> str:
     if not summaries:
         raise FileNotFoundError(f"{dataset_dir}: no <split>/summary.json (run `python prepare.py` first)")
     maneuvers = sorted({m for s in summaries.values() for m in s.get("maneuvers", {})})
-    head = ["split", "scenes", "shards", "agents/scene", "seconds", "scenes/s", *maneuvers]
+    head = ["split", "scenes", "shards", "agents/scene", "seconds", "scenes/s", "cache s", *maneuvers]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for split, s in summaries.items():
         cells = [split, s["scenes"], s["shards"], s.get("agents_per_scene", ""), s["seconds"],
-                 s.get("scenes_per_second") or "reused", *(s.get("maneuvers", {}).get(m, 0) for m in maneuvers)]
+                 s.get("scenes_per_second") or "reused", s.get("cache", {}).get("seconds", "-"),
+                 *(s.get("maneuvers", {}).get(m, 0) for m in maneuvers)]
         rows.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(rows)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 import time
 from pathlib import Path
@@ -74,6 +75,15 @@ class RngState(Callback):
         name, keys, pos, has_gauss, gauss = state_dict["numpy"]
         np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
         torch.set_rng_state(state_dict["torch"])
+
+
+class CpuThreads(Callback):
+    """On CPU, gives each of the node's processes an equal share of the cores for intra-op threads (several
+    DDP processes each using every core oversubscribe them)."""
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        if trainer.strategy.root_device.type == "cpu" and trainer.num_devices > 1:
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // trainer.num_devices))
 
 
 def read_metrics(path: str | Path) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -94,34 +95,54 @@ def check_config(cfg: DictConfig) -> None:
             _fail(f"data.splits.{split}", "networks and sims_per_network must be >= 1")
 
 
+_SPLIT_RESIDUE = {"train": 0, "val": 1, "test": 2}
+
+
+def _split_residue(split: str) -> int:
+    return _SPLIT_RESIDUE.get(split, zlib.crc32(split.encode()) % len(_SPLIT_RESIDUE))
+
+
 def plan_networks(cfg: DictConfig) -> dict[str, list[NetworkSpec]]:
-    """Networks of every split, drawn deterministically; never the same network in two splits."""
+    """Networks of every split, drawn from the config and the split's name alone (so preparing one split gives
+    the files of preparing all). Random networks differ by seed; grids, whose geometry ignores the seed, draw
+    their junction spacing from a 10 m grid value per split (``length / 10 % 3``), so no split shares one."""
     n = cfg.data.network
-    seen: set[tuple[Any, ...]] = set()
+    lengths_all = np.arange(n.grid_length[0] // 10, n.grid_length[1] // 10 + 1) * 10
     plan: dict[str, list[NetworkSpec]] = {}
-    for s_idx, (split, spec) in enumerate(cfg.data.splits.items()):
-        rng = np.random.default_rng([int(cfg.seed), s_idx, 7919])
+    for split, spec in cfg.data.splits.items():
+        rng = np.random.default_rng([int(cfg.seed), zlib.crc32(split.encode()), 7919])
+        lengths = lengths_all[(lengths_all // 10) % len(_SPLIT_RESIDUE) == _split_residue(split)]
+        if lengths.size == 0:
+            lengths = lengths_all
+        seen: set[tuple[Any, ...]] = set()
         nets: list[NetworkSpec] = []
-        while len(nets) < spec.networks:
+        for _ in range(1000 * spec.networks):
+            if len(nets) == spec.networks:
+                break
             kind = n.kinds[len(nets) % len(n.kinds)]
             net = NetworkSpec(
                 name=f"{split}-net{len(nets):03d}", kind=kind,
                 lanes=int(rng.integers(n.lanes[0], n.lanes[1] + 1)),
                 random_lanes=bool(rng.random() < n.random_lanes_prob), seed=int(rng.integers(1, 2**31 - 1)),
                 grid_junctions=int(rng.integers(n.grid_junctions[0], n.grid_junctions[1] + 1)),
-                grid_length=float(rng.integers(n.grid_length[0] // 10, n.grid_length[1] // 10 + 1) * 10),
+                grid_length=float(lengths[int(rng.integers(lengths.size))]),
                 rand_iterations=int(rng.integers(n.rand_iterations[0], n.rand_iterations[1] + 1)),
                 rand_min_distance=float(n.rand_distance[0]), rand_max_distance=float(n.rand_distance[1]))
             if net.signature() not in seen:
                 seen.add(net.signature())
                 nets.append(net)
+        if len(nets) < spec.networks:
+            _fail(f"data.splits.{split}.networks", f"{spec.networks} distinct networks cannot be drawn from "
+                                                    "data.network's ranges; widen them or ask for fewer")
         plan[split] = nets
     return plan
 
 
 def shard_jobs(cfg: DictConfig, split: str, out_dir: Path) -> list[ShardJob]:
     spec = cfg.data.splits[split]
-    cfg_yaml = OmegaConf.to_yaml(cfg.data, resolve=True)
+    shard_cfg = {k: v for k, v in OmegaConf.to_container(cfg.data, resolve=True).items()
+                 if k not in ("splits", "name")}  # what a shard's content depends on
+    cfg_yaml = OmegaConf.to_yaml(OmegaConf.create(shard_cfg))
     jobs = []
     for net in plan_networks(cfg)[split]:
         for rep in range(spec.sims_per_network):
@@ -157,7 +178,10 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     """One network + simulation → one shard of scenes (reused when already complete)."""
     out = shard_dir(job.out_dir, job.index)
     if shard_done(out) and not job.overwrite:
-        return {**read_shard_summary(out)["stats"], "reused": True}
+        stats = read_shard_summary(out)["stats"]
+        if stats.get("network_spec") == asdict(job.network) and stats.get("sim_seed") == job.sim_seed \
+                and stats.get("data_config") == job.cfg_yaml:
+            return {**stats, "reused": True}
     d = OmegaConf.create(job.cfg_yaml)
     work_root = Path(job.out_dir) / ".work"
     work_root.mkdir(parents=True, exist_ok=True)
@@ -194,7 +218,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
         stats = {
             "scenes": len(writer.files), "maneuvers": builder.counts, "network": job.network.name,
             "network_spec": asdict(job.network), "sim_seed": job.sim_seed, "trips": trips,
-            "agents_total": agents_total,
+            "agents_total": agents_total, "data_config": job.cfg_yaml,
         }
         writer.commit(stats)
     timing = {"sim_seconds": round(t_conv - t_sim, 2), "convert_seconds": round(time.perf_counter() - t_conv, 2),
