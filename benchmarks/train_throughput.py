@@ -21,8 +21,10 @@ ROOT = Path(__file__).resolve().parents[1]
 _DDP_VARS = ("LOCAL_RANK", "RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT", "NODE_RANK")
 
 
-def run(trainer: str, overrides: list[str], batches: int, out: Path) -> dict:
+def run(trainer: str, overrides: list[str], batches: int, out: Path, threads: int | None = None) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in _DDP_VARS}
+    if threads:
+        env["OMP_NUM_THREADS"] = str(threads)
     cmd = [sys.executable, "-c", "import resource, runpy, sys; sys.argv = sys.argv[1:]; "
            "exec(\"try:\\n runpy.run_path(sys.argv[0], run_name='__main__')\\nexcept SystemExit:\\n pass\"); "
            "print('PEAK_RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "
@@ -46,12 +48,15 @@ def main() -> None:
     overrides = [a for a in sys.argv[1:] if "=" in a] or ["data=sumo_tiny"]
     batches = int(next((a for a in sys.argv[1:] if a.isdigit()), "6"))
     results = {}
-    for trainer in ("cpu", "ddp_cpu"):
+    for name, trainer, threads in (("1 process, all cores", "cpu", None), ("1 process, 1 thread", "cpu", 1),
+                                   ("2 processes (DDP)", "ddp_cpu", None)):
         with tempfile.TemporaryDirectory(prefix="arma-train-bench-") as tmp:
-            results[trainer] = r = run(trainer, overrides, batches, Path(tmp))
-        print(f"{trainer:8s}: {r['agent_frames']:.0f} agent-frames in {r['seconds']:.1f} s = "
+            results[name] = r = run(trainer, overrides, batches, Path(tmp), threads)
+        print(f"{name:22s}: {r['agent_frames']:.0f} agent-frames in {r['seconds']:.1f} s = "
               f"{r['rate']:.0f} agent-frames/s, peak RSS {r['peak_rss_mb']:.0f} MB")
-    print(f"DDP 2 processes vs 1: {results['ddp_cpu']['rate'] / results['cpu']['rate']:.2f}x "
+    ddp = results["2 processes (DDP)"]["rate"]
+    print(f"DDP 2 processes vs 1 process on all cores: {ddp / results['1 process, all cores']['rate']:.2f}x; "
+          f"vs 1 process on 1 thread: {ddp / results['1 process, 1 thread']['rate']:.2f}x "
           f"(each process runs {batches} batches)")
 
 

@@ -28,6 +28,6 @@ loader:
   batch_size: 8          # scenes per batch and process (paper: 64 on 8 GPUs)
   num_workers: 0         # DataLoader worker processes
   limit_scenes:          # first N scenes of a split (null = all); CPU-sized by default
-    train: 512
+    train: 256
     val: 128
     test: null

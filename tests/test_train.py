@@ -79,3 +79,29 @@ def test_checkpoint_of_another_shape_lists_the_keys(sumo_tiny_root: Path, tmp_pa
 def test_missing_cache_names_the_command(tmp_path: Path) -> None:
     proc = _train(tmp_path / "nothing", tmp_path / "run", check=False)
     assert proc.returncode != 0 and "python prepare.py data=sumo_tiny" in proc.stderr
+
+
+def test_killed_run_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from helpers import ROOT, clean_env
+
+    args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_train_batches=4",
+            "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", "trainer.max_epochs=3"]
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    run_script("train.py", *args, f"hydra.run.dir={straight}")
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args, f"hydra.run.dir={killed}"], cwd=ROOT,
+                            env=clean_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = killed / "checkpoints" / "last.ckpt"
+    deadline = time.monotonic() + 300
+    while not last.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL, "training finished before it could be killed"
+    assert not list(killed.glob("metrics.json"))
+    run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
+    a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
+    assert all(torch.equal(a[k], b[k]) for k in a)
