@@ -63,10 +63,11 @@ def build_samples(scenes: Sequence[Scene], vocab: ActionVocab, tokens_cfg: Token
                   labels_cfg: LabelConfig, map_cfg: MapTokenConfig,
                   selection: SelectionConfig) -> list[dict[str, np.ndarray]]:
     """Samples of a batch of scenes (tokens are inferred for the whole batch at once)."""
-    subsets = [subset_agents(s, select_agents(s, selection)) for s in scenes]
+    selected = [select_agents(s, selection) for s in scenes]
+    subsets = [subset_agents(s, idx) for s, idx in zip(scenes, selected, strict=True)]
     actions = infer_actions(subsets, vocab, tokens_cfg)  # [B, N_max, T]
     out = []
-    for b, (scene, sub) in enumerate(zip(scenes, subsets, strict=True)):
+    for b, (scene, sub, index) in enumerate(zip(scenes, subsets, selected, strict=True)):
         n = sub.num_agents
         frame_labels = label_meta_actions(sub, labels_cfg)  # int8 [n, T]
         tokens = map_tokens(sub, map_cfg)
@@ -75,7 +76,7 @@ def build_samples(scenes: Sequence[Scene], vocab: ActionVocab, tokens_cfg: Token
         st = sub.agent_state
         out.append({
             "scenario_id": np.asarray(scene.scenario_id, np.str_),
-            "agent_index": select_agents(scene, selection).astype(np.int64),
+            "agent_index": index.astype(np.int64),
             "agent_id": sub.agent_id,
             "agent_type": sub.agent_type,
             "agent_size": st[np.arange(n), np.argmax(sub.agent_valid, axis=1), LENGTH:HEIGHT + 1],
