@@ -17,10 +17,12 @@ from arma.models import (
     ModelConfigError,
     model_config,
 )
+from arma.models.fusion import nearest_map_tokens
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.models.rope import pair_geometry, pose_scores, rope_1d, rope_2d
 
 SIZES = RandomSceneSizes(scenes=2, agents=4, frames=8, polylines=5, points=4, attr_dim=2)
+NEIGHBORS = 4  # map_neighbors < SIZES.polylines: each agent-frame reads a strict subset of the map
 TINY = dict(d_model=16, num_heads=2, num_env_layers=2, num_time_layers=2, num_meta_layers=2, d_a=11,
             map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0, max_frames=16, env_frame_chunk=3)
 
@@ -77,9 +79,10 @@ def test_logits_shapes(scene: tuple[ModelConfig, ModelBatch]) -> None:
     assert all(torch.isfinite(v).all() for v in out.values())
 
 
+@pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
-def test_se2_invariance(ratio: float) -> None:
-    cfg = tiny_cfg(position_head_ratio=ratio)
+def test_se2_invariance(ratio: float, neighbors: int) -> None:
+    cfg = tiny_cfg(position_head_ratio=ratio, map_neighbors=neighbors)
     batch = random_batch(SIZES, seed=3).cast(torch.float64)
     nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
     ref = all_outputs(*nets, batch, meta)
@@ -104,9 +107,11 @@ def test_relative_pose_matters(scene: tuple[ModelConfig, ModelBatch]) -> None:
     assert (turned_map - ref).abs().max() > 1e-3
 
 
+@pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("t", [0, 3, 6])
-def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int) -> None:
-    cfg, batch = scene
+def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int) -> None:
+    _, batch = scene
+    cfg = tiny_cfg(map_neighbors=neighbors)
     meta = meta_labels(batch, cfg.d_c)
     nets = models(cfg)
     ref = all_outputs(*nets, batch, meta)
@@ -161,8 +166,10 @@ def pad(batch: ModelBatch, extra_agents: int, extra_polylines: int, seed: int = 
     )
 
 
-def test_padding_changes_nothing(scene: tuple[ModelConfig, ModelBatch]) -> None:
-    cfg, batch = scene
+@pytest.mark.parametrize("neighbors", [0, NEIGHBORS, SIZES.polylines + 2])  # the last pads with masked slots
+def test_padding_changes_nothing(scene: tuple[ModelConfig, ModelBatch], neighbors: int) -> None:
+    _, batch = scene
+    cfg = tiny_cfg(map_neighbors=neighbors)
     meta = meta_labels(batch, cfg.d_c)
     nets = models(cfg)
     ref = all_outputs(*nets, batch, meta)
@@ -235,6 +242,33 @@ def test_env_frame_chunking_is_exact(scene: tuple[ModelConfig, ModelBatch]) -> N
     torch.testing.assert_close(chunked(batch), whole(batch), atol=1e-12, rtol=0)
 
 
+@pytest.mark.parametrize("neighbors", [SIZES.polylines, 3 * SIZES.polylines])
+@pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
+def test_all_map_neighbors_equal_full_map_attention(ratio: float, neighbors: int) -> None:
+    """map_neighbors >= K gathers every map token, which is the all-token attention (map_neighbors=0)."""
+    batch = random_batch(SIZES, seed=3).cast(torch.float64)
+    meta = meta_labels(batch, ModelConfig.d_c)
+    full = all_outputs(*models(tiny_cfg(position_head_ratio=ratio)), batch, meta)
+    near = all_outputs(*models(tiny_cfg(position_head_ratio=ratio, map_neighbors=neighbors)), batch, meta)
+    for name in full:
+        torch.testing.assert_close(near[name], full[name], atol=1e-5, rtol=0, msg=name)
+
+
+def test_nearest_map_tokens_are_the_k_nearest_real_ones() -> None:
+    g = torch.Generator().manual_seed(2)
+    agents, poses = torch.randn(3, 4, 3, generator=g) * 10, torch.randn(3, 6, 3, generator=g) * 10
+    real = torch.ones(3, 6, dtype=torch.bool)
+    real[1, ::2] = False  # 3 real tokens
+    real[2, 1:] = False  # 1 real token
+    index, mask = nearest_map_tokens(agents, poses, real, 2)
+    assert index.shape == mask.shape == (3, 4, 2)
+    assert mask[:2].all() and mask[2, :, 0].all() and not mask[2, :, 1].any()
+    dist = torch.cdist(agents[..., :2], poses[..., :2]).masked_fill(~real[:, None], float("inf"))
+    expected = dist.argsort(dim=-1)[..., :2]
+    assert torch.equal(index[mask], expected[mask])
+    assert real.gather(1, index.flatten(1)).reshape(mask.shape)[mask].all()
+
+
 def test_rope_scores_are_relative() -> None:
     g = torch.Generator().manual_seed(0)
     q, k = torch.randn(3, 2, 4, 8, generator=g, dtype=torch.float64), torch.randn(3, 2, 6, 8, generator=g,
@@ -263,6 +297,7 @@ def se2_pose(pose: torch.Tensor, angle: float = -0.7, shift: tuple[float, float]
     ({"dropout": 1.0}, "model.dropout"),
     ({"num_time_layers": 0}, "model.num_time_layers"),
     ({"map_points": 1}, "model.map_points"),
+    ({"map_neighbors": -1}, "model.map_neighbors"),
 ])
 def test_config_errors_name_the_key(overrides: dict[str, object], key: str) -> None:
     with pytest.raises(ModelConfigError, match=key.replace(".", r"\.")):

@@ -28,6 +28,14 @@ def nets() -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
     return FoundationModel(CFG), MetaActionPredictor(CFG), MetaActionInjector(CFG)
 
 
+@pytest.fixture(scope="module", params=[0, 2], ids=["all_map", "map_neighbors_2"])
+def any_nets(request: pytest.FixtureRequest) -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
+    """The rollout nets attending to all map tokens, and to each agent-frame's 2 nearest (of 4)."""
+    cfg = dataclasses.replace(CFG, map_neighbors=request.param)
+    torch.manual_seed(0)
+    return FoundationModel(cfg), MetaActionPredictor(cfg), MetaActionInjector(cfg)
+
+
 @pytest.fixture(scope="module")
 def batch() -> ModelBatch:
     scene = random_batch(SIZES, seed=2)
@@ -47,9 +55,9 @@ def rollout(nets: tuple, batch: ModelBatch, full: bool, source: MetaSource = Met
 
 
 @pytest.mark.parametrize("source", list(MetaSource))
-def test_cached_matches_full_recompute(nets: tuple, batch: ModelBatch, source: MetaSource) -> None:
-    cached = rollout(nets, batch, full=False, source=source)
-    full = rollout(nets, batch, full=True, source=source)
+def test_cached_matches_full_recompute(any_nets: tuple, batch: ModelBatch, source: MetaSource) -> None:
+    cached = rollout(any_nets, batch, full=False, source=source)
+    full = rollout(any_nets, batch, full=True, source=source)
     torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)
     assert torch.equal(cached.tokens, full.tokens)
     assert torch.equal(cached.meta_actions, full.meta_actions)

@@ -4,6 +4,8 @@
 defaults:
   - override /data: womd
   - override /trainer: ddp_gpu
+model:
+  map_neighbors: 0             # every map token, as the paper
 loader:
   batch_size: 8
   num_workers: 8

@@ -18,3 +18,4 @@ rope_time_base: 100.0
 dt: ${tokens.dt}
 max_frames: 91
 env_frame_chunk: 8
+map_neighbors: 32             # agent→map reads the 32 nearest map tokens per agent and frame (0 = all, as the paper)

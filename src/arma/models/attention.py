@@ -63,6 +63,24 @@ class PoseAttentionBlock(nn.Module):
         weights = self.drop(masked_softmax(logits, key_mask[..., None, None, :]))
         return self.ffn(x + self.drop(self.proj.merge(weights @ v)))
 
+    def key_values(self, context: Tensor) -> Tensor:
+        """Cross-attention keys and values of context [..., K, D], concatenated -> [..., K, 2D]."""
+        if self.norm_kv is None:
+            raise ValueError("a self-attention PoseAttentionBlock takes no context")
+        kv_in = self.norm_kv(context)
+        return torch.cat((self.proj.k(kv_in), self.proj.v(kv_in)), dim=-1)
+
+    def forward_gathered(self, x: Tensor, geometry: PairGeometry, key_mask: Tensor, key_values: Tensor) -> Tensor:
+        """Cross-attention where every query reads its own k keys: x [..., Q, D], key_values [..., Q, k, 2D]
+        (rows of :meth:`key_values`), key_mask [..., Q, k] bool; ``geometry`` is of queries [..., Q, 1, 3]
+        reading their keys [..., Q, k, 3], so the pairwise work is Q × k. Returns [..., Q, D].
+        """
+        k, v = (self.proj.split(part) for part in key_values.chunk(2, dim=-1))  # [..., Q, H, k, d]
+        q = self.proj.split(self.proj.q(self.norm_q(x))[..., None, :])  # [..., Q, H, 1, d]
+        logits = pose_scores(q, k, geometry, self.position_heads) / math.sqrt(q.shape[-1])  # [..., Q, H, 1, k]
+        weights = self.drop(masked_softmax(logits, key_mask[..., None, None, :]))
+        return self.ffn(x + self.drop(self.proj.merge(weights @ v).squeeze(-2)))
+
 
 class CausalTimeBlock(nn.Module):
     """Causal self-attention along time with 1D time RoPE; full-window or one frame at a time (KV cache)."""

@@ -50,6 +50,7 @@ class ModelConfig:
     dt: float = DT  # s, frame period (agent encoder's finite differences)
     max_frames: int = 91  # KV-cache capacity (frames per scene window)
     env_frame_chunk: int = 8  # frames fused at once (bounds memory); 0 = all frames together
+    map_neighbors: int = 0  # agent→map keys per (agent, frame): its k nearest real map tokens; 0 = all
 
     def __post_init__(self) -> None:
         for name in ("d_model", "num_heads", "num_env_layers", "num_time_layers", "num_meta_layers", "d_a",
@@ -59,6 +60,7 @@ class ModelConfig:
         _require("map_points", self.map_points, self.map_points >= 2, "a polyline needs at least 2 points")
         _require("map_attr_dim", self.map_attr_dim, self.map_attr_dim >= 0, "must be >= 0")
         _require("env_frame_chunk", self.env_frame_chunk, self.env_frame_chunk >= 0, "must be >= 0")
+        _require("map_neighbors", self.map_neighbors, self.map_neighbors >= 0, "must be >= 0")
         _require("num_heads", self.num_heads, self.d_model % self.num_heads == 0,
                  f"must divide model.d_model={self.d_model}")
         _require("d_model", self.d_model, self.head_dim % ROPE_2D_BLOCK == 0,

@@ -19,12 +19,17 @@ class MapContext:
     layers: list[Tensor]  # L_env × [B, K, D]: tokens after each layer's map↔map attention
     pose: Tensor  # [B, K, 3]
     mask: Tensor  # [B, K] bool
+    # model.map_neighbors > 0 only: L_env × [B, K, S, 2D] agent→map keys | values of every map token under
+    # every signal state, so a frame gathers its k rows per agent instead of projecting all K tokens
+    signal_kv: list[Tensor] | None = None
 
     def repeat_scenes(self, repeats: int) -> MapContext:
         """Each scene repeated ``repeats`` times in a row along B."""
         return MapContext(layers=[x.repeat_interleave(repeats, dim=0) for x in self.layers],
                           pose=self.pose.repeat_interleave(repeats, dim=0),
-                          mask=self.mask.repeat_interleave(repeats, dim=0))
+                          mask=self.mask.repeat_interleave(repeats, dim=0),
+                          signal_kv=None if self.signal_kv is None else
+                          [x.repeat_interleave(repeats, dim=0) for x in self.signal_kv])
 
 
 class FusionLayer(nn.Module):
@@ -59,7 +64,11 @@ class EnvironmentFusion(nn.Module):
         for layer in self.layers:
             tokens = layer.map_self(tokens, geometry, mask)
             layers.append(tokens)
-        return MapContext(layers=layers, pose=pose, mask=mask)
+        signal_kv = None
+        if self.cfg.map_neighbors > 0:  # token + signal embedding, as the frames see them, for every state
+            signal_kv = [layer.agent_map.key_values(x[:, :, None] + layer.signal_embed.weight)
+                         for layer, x in zip(self.layers, layers, strict=True)]
+        return MapContext(layers=layers, pose=pose, mask=mask, signal_kv=signal_kv)
 
     def forward(self, agents: Tensor, pose: Tensor, keys: Tensor, signal: Tensor, ctx: MapContext) -> Tensor:
         """agents [B, N, F, D] at pose [B, N, F, 3], keys [B, N, F] bool, signal [B, F, K] -> [B, N, F, D]."""
@@ -75,13 +84,58 @@ class EnvironmentFusion(nn.Module):
         h = agents.transpose(1, 2).flatten(0, 1)  # [B*F, N, D]
         agent_pose = pose.transpose(1, 2).flatten(0, 1)  # [B*F, N, 3]
         agent_keys = keys.transpose(1, 2).flatten(0, 1)  # [B*F, N]
+        among_agents = self.geometry(agent_pose, agent_pose)
+        if self.cfg.map_neighbors > 0:
+            return self._fuse_nearest(h, agent_pose, agent_keys, among_agents, signal, ctx)
         map_pose = ctx.pose[:, None].expand(batch, frames, *ctx.pose.shape[1:]).flatten(0, 1)  # [B*F, K, 3]
         map_keys = ctx.mask[:, None].expand(batch, frames, ctx.mask.shape[1]).flatten(0, 1)  # [B*F, K]
-        among_agents = self.geometry(agent_pose, agent_pose)
         agents_to_map = self.geometry(agent_pose, map_pose)
         for layer, map_tokens in zip(self.layers, ctx.layers, strict=True):
             h = layer.agent_self(h, among_agents, agent_keys)
             context = (map_tokens[:, None] + layer.signal_embed(signal)).flatten(0, 1)  # [B*F, K, D]
             h = layer.agent_map(h, agents_to_map, map_keys, context)
         return h.unflatten(0, (batch, frames)).transpose(1, 2)
+
+    def _fuse_nearest(self, h: Tensor, agent_pose: Tensor, agent_keys: Tensor, among_agents: PairGeometry,
+                      signal: Tensor, ctx: MapContext) -> Tensor:
+        """:meth:`_fuse` with each agent-frame reading its ``model.map_neighbors`` nearest real map tokens only.
+
+        h [B*F, N, D], agent_pose [B*F, N, 3], agent_keys [B*F, N], signal [B, F, K] -> [B, N, F, D].
+        """
+        assert ctx.signal_kv is not None, "MapContext built without model.map_neighbors"
+        batch, frames, tokens = signal.shape
+        states = ctx.signal_kv[0].shape[2]
+        scene = torch.arange(batch, device=h.device).repeat_interleave(frames)  # [B*F]
+        map_pose = ctx.pose[scene]  # [B*F, K, 3]
+        index, near_keys = nearest_map_tokens(agent_pose, map_pose, ctx.mask[scene], self.cfg.map_neighbors)
+        agents_to_map = self.geometry(agent_pose[..., None, :], gather_rows(map_pose, index))  # [B*F, N, 1 | k]
+        state = signal.flatten(0, 1).gather(1, index.flatten(1)).view_as(index)  # [B*F, N, k] its signal
+        rows = ((scene[:, None, None] * tokens + index) * states + state).flatten()  # into [B * K * S]
+        for layer, table in zip(self.layers, ctx.signal_kv, strict=True):
+            h = layer.agent_self(h, among_agents, agent_keys)
+            key_values = table.flatten(0, 2).index_select(0, rows).view(*index.shape, -1)  # [B*F, N, k, 2D]
+            h = layer.agent_map.forward_gathered(h, agents_to_map, near_keys, key_values)
+        return h.unflatten(0, (batch, frames)).transpose(1, 2)
+
+
+def gather_rows(source: Tensor, index: Tensor) -> Tensor:
+    """source [M, K, C], index [M, Q, k] (long, into K) -> [M, Q, k, C]."""
+    rows, width = source.shape[-2:]
+    offset = torch.arange(source.shape[0], device=index.device)[:, None, None] * rows  # [M, 1, 1]
+    return source.reshape(-1, width).index_select(0, (index + offset).flatten()).view(*index.shape, width)
+
+
+def nearest_map_tokens(agent_pose: Tensor, map_pose: Tensor, map_keys: Tensor,
+                       count: int) -> tuple[Tensor, Tensor]:
+    """The ``count`` real map tokens nearest (Euclidean x, y) to every agent, and which slots are real.
+
+    agent_pose [M, N, 3], map_pose [M, K, 3], map_keys [M, K] bool -> index [M, N, k] long into K and mask
+    [M, N, k] bool, k = min(count, K); where fewer than k tokens are real the extra slots are masked.
+    Distances are SE(2)-invariant, so the selection is too.
+    """
+    with torch.no_grad():
+        dist = (agent_pose[..., :, None, :2] - map_pose[..., None, :, :2]).square().sum(-1)  # [M, N, K]
+        dist = dist.masked_fill(~map_keys[..., None, :], float("inf"))
+        near, index = dist.topk(min(count, dist.shape[-1]), dim=-1, largest=False, sorted=True)
+    return index, torch.isfinite(near)
 
