@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 from helpers import run_script
+from omegaconf import OmegaConf
 
 pytestmark = pytest.mark.slow
 
@@ -105,3 +106,15 @@ def test_killed_run_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: 
     run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    run_script("train.py", "-m", "--config-dir", "sweeps", "+sweep=foundation_lr", "experiment=tiny",
+               f"paths.data_dir={sumo_tiny_root}", f"hydra.sweep.dir={sweep}", "trainer.limit_train_batches=1",
+               "trainer.limit_val_batches=1", "loader.limit_scenes.val=2")
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
+    assert [p.name for p in jobs] == ["0", "1", "2"]
+    assert all(json.loads((p / "metrics.json").read_text())["global_step"] == 1 for p in jobs)
+    lrs = {float(OmegaConf.load(p / "config_resolved.yaml").stage.optimizer.lr) for p in jobs}
+    assert lrs == {3e-3, 1e-2, 3e-2}
