@@ -12,10 +12,10 @@ from helpers import run_script
 
 from arma.data import AgentType, MapType, iter_scenes, scene_files
 from arma.data.codes import is_lane, is_road_edge
-from arma.data.scene import CURRENT_INDEX, DT, HEADING, LENGTH, VX, VY, WIDTH, Scene, X, Y
+from arma.data.sanity import track_sanity
+from arma.data.scene import CURRENT_INDEX, DT, Scene, X, Y
 from arma.data.split import SUCCESS, done_shards
 from arma.data.sumo.convert import MANEUVERS
-from arma.geometry.boxes import box_corners, boxes_overlap
 
 pytestmark = pytest.mark.slow
 SPLITS = ("train", "val", "test")
@@ -100,41 +100,13 @@ def test_road_lies_left_of_road_edges(sumo_tiny_val: Path) -> None:
 
 
 def test_tracks_are_physically_sane(sumo_tiny_root: Path) -> None:
-    jumps = vru_jumps = vru_frames = bad_heading = moving = 0
-    overlaps = agent_frames = 0
-    for scene in _scenes(sumo_tiny_root, "train"):
-        st, valid = scene.agent_state, scene.agent_valid
-        pair = valid[:, 1:] & valid[:, :-1]
-        step = np.linalg.norm(np.diff(st[:, :, X:Y + 1], axis=1), axis=-1)  # [N, T-1]
-        speed = np.linalg.norm(st[:, :, VX:VY + 1], axis=-1)
-        allowed = (np.maximum(speed[:, 1:], speed[:, :-1]) + 1.0) * DT + 0.05
-        vehicle = (scene.agent_type == AgentType.VEHICLE)[:, None]
-        jumps += int((pair & vehicle & (step > allowed)).sum())
-        vru_jumps += int((pair & ~vehicle & (step > allowed)).sum())
-        vru_frames += int((pair & ~vehicle).sum())
-        # Inside junctions SUMO steers the front bumper along the turn, so in tight turns the box center's
-        # path deviates from the heading by up to ~25 deg: the heading check covers the frames on normal lanes.
-        on_road = scene.extras["sumo_conn_dir"][:, :-1] == 0
-        fast = pair & vehicle & on_road & (speed[:, :-1] > 3.0)
-        d = np.diff(st[:, :, X:Y + 1], axis=1)
-        motion = np.arctan2(d[..., 1], d[..., 0])
-        err = np.abs((motion - st[:, :-1, HEADING] + np.pi) % (2 * np.pi) - np.pi)
-        moving += int(fast.sum())
-        bad_heading += int((fast & (err > np.radians(20))).sum())
-        veh = np.flatnonzero(scene.agent_type == AgentType.VEHICLE)
-        for t in range(0, 91, 10):
-            idx = veh[valid[veh, t]]
-            c = box_corners(*(st[idx, t, ch] for ch in (X, Y, HEADING, LENGTH, WIDTH)))
-            hit = boxes_overlap(c[:, None], c[None, :])
-            overlaps += int(np.triu(hit, 1).sum())
-            agent_frames += idx.size
-    assert jumps == 0
+    r = track_sanity(_scenes(sumo_tiny_root, "train"))
+    assert r["vehicle_pairs"] > 1000 and r["vehicle_jumps"] == 0
     # SUMO moves pedestrians and cyclists discontinuously at some lane transitions (walking areas, bike
     # lanes ending in a junction): rare, counted and bounded.
-    assert vru_frames > 200 and 1000 * vru_jumps / vru_frames < 10.0
-    assert moving > 500 and bad_heading / moving < 0.01
-    assert agent_frames > 500
-    assert 1000 * overlaps / agent_frames < 5.0, f"{1000 * overlaps / agent_frames:.2f} overlaps / 1000"
+    assert r["other_pairs"] > 200 and r["other_jumps_per_1000"] < 10.0
+    assert r["moving_vehicle_frames"] > 500 and r["heading_off_share"] < 0.01
+    assert r["overlap_agent_frames"] > 500 and r["overlaps_per_1000_agent_frames"] < 5.0, r
 
 
 def test_lane_change_ground_truth_is_consistent(sumo_tiny_root: Path) -> None:
