@@ -10,19 +10,19 @@ after `python prepare.py data=...`.
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from arma.utils.env import without_ddp_env
+
 ROOT = Path(__file__).resolve().parents[1]
-_DDP_VARS = ("LOCAL_RANK", "RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT", "NODE_RANK")
 
 
 def run(trainer: str, overrides: list[str], batches: int, out: Path, threads: int | None = None) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in _DDP_VARS}
+    env = without_ddp_env()
     if threads:
         env["OMP_NUM_THREADS"] = str(threads)
     cmd = [sys.executable, "-c", "import resource, runpy, sys; sys.argv = sys.argv[1:]; "

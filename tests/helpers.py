@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
+from arma.utils.env import without_ddp_env
+
 ROOT = Path(__file__).resolve().parents[1]
-_DDP_VARS = ("LOCAL_RANK", "RANK", "WORLD_SIZE", "NODE_RANK", "MASTER_ADDR", "MASTER_PORT", "GROUP_RANK",
-             "LOCAL_WORLD_SIZE")
 
 
 def clean_env(**extra: str) -> dict[str, str]:
     """The current environment without DDP variables (a leftover one makes a child wait as a worker)."""
-    env = {k: v for k, v in os.environ.items() if k not in _DDP_VARS}
-    env.update({"WANDB_MODE": "offline", "HYDRA_FULL_ERROR": "1", **extra})
-    return env
+    return without_ddp_env(WANDB_MODE="offline", HYDRA_FULL_ERROR="1", **extra)
 
 
 def run_script(script: str, *overrides: str, check: bool = True) -> subprocess.CompletedProcess[str]:

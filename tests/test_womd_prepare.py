@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +17,7 @@ from arma.data.womd.fixtures import womd_scene
 from arma.data.womd.prepare import check_config, prepare_split
 from arma.data.womd.tfrecord import write_records
 from arma.data.womd.to_proto import scene_to_scenario
+from arma.utils.env import without_ddp_env
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf" / "data" / "womd.yaml"
@@ -47,16 +47,10 @@ def _cfg(raw: Path | None, tmp_path: Path, **data: object) -> DictConfig:
     return cfg
 
 
-def _env() -> dict[str, str]:
-    drop = {"LOCAL_RANK", "WORLD_SIZE", "RANK", "MASTER_ADDR", "MASTER_PORT", "NODE_RANK", "GROUP_RANK",
-            "LOCAL_WORLD_SIZE"}
-    return {k: v for k, v in os.environ.items() if k not in drop}
-
-
 def _prepare(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, str(ROOT / "prepare.py"), "data=womd", f"paths.root_dir={tmp_path}",
            f"paths.data_dir={tmp_path / 'data'}", *overrides]
-    return subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
+    return subprocess.run(cmd, cwd=tmp_path, env=without_ddp_env(), capture_output=True, text=True, timeout=120)
 
 
 def test_prepare_command_converts_every_split(tmp_path: Path, raw_dir: Path) -> None:
