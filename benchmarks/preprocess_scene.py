@@ -9,10 +9,10 @@ Run: `python benchmarks/preprocess_scene.py [split_dir]` (default data/sumo_tiny
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import torch
+from _timing import best_seconds
 
 from arma.data import Scene, scene_files
 from arma.data.synthetic import make_scene
@@ -24,15 +24,7 @@ from arma.preprocess.sample import SelectionConfig, select_agents, subset_agents
 
 GOAL_MS = 50.0
 BATCH = 16
-
-
-def best_of(fn, repeats: int = 3) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+REPEATS = 3
 
 
 def sumo_like_scenes(split_dir: Path, n: int) -> list[Scene]:
@@ -53,17 +45,17 @@ def main() -> None:
             continue
         n = len(batch)
         agents = sum(s.num_agents for s in batch) / n
-        t_tok = best_of(lambda b=batch: infer_actions(b, vocab, tcfg)) / n * 1e3
-        t_lab = best_of(lambda b=batch: [label_meta_actions(s, lcfg) for s in b]) / n * 1e3
-        t_map = best_of(lambda b=batch: [map_tokens(s, MapTokenConfig()) for s in b]) / n * 1e3
+        t_tok = best_seconds(lambda b=batch: infer_actions(b, vocab, tcfg), REPEATS) / n * 1e3
+        t_lab = best_seconds(lambda b=batch: [label_meta_actions(s, lcfg) for s in b], REPEATS) / n * 1e3
+        t_map = best_seconds(lambda b=batch: [map_tokens(s, MapTokenConfig()) for s in b], REPEATS) / n * 1e3
         total = t_tok + t_lab
         print(f"{name}, {agents:.0f} agents/scene: tokens {t_tok:.1f} ms + labels {t_lab:.1f} ms = {total:.1f} ms "
               f"({1e3 / total:.1f} scenes/s); goal {GOAL_MS:.0f} ms: {GOAL_MS / total:.2f}x; map tokens {t_map:.1f} ms")
     caches = sorted(split.glob("cache-*")) if split.is_dir() else []
     if caches:
         samples, scenes_ = sample_files(caches[-1]), scene_files(split)
-        t_s = best_of(lambda: [load_sample(p) for p in samples]) / len(samples)
-        t_c = best_of(lambda: [Scene.load(p) for p in scenes_]) / len(scenes_)
+        t_s = best_seconds(lambda: [load_sample(p) for p in samples], REPEATS) / len(samples)
+        t_c = best_seconds(lambda: [Scene.load(p) for p in scenes_], REPEATS) / len(scenes_)
         print(f"cache read: {1 / t_s:.0f} samples/s per process ({t_s * 1e3:.2f} ms each); "
               f"scene read {1 / t_c:.0f}/s; sample vs scene: {t_c / t_s:.2f}x")
 

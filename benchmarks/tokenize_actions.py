@@ -8,27 +8,15 @@ algorithm agent by agent. Goal: <= 50 ms per scene.
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
 
 import torch
+from _timing import best_seconds
 
 from arma.data.synthetic import make_scene
 from arma.kinematics import ActionVocab, AgentTracks, infer_actions, tokens_config
 
 NUM_AGENTS = 64
 GOAL_MS = 50.0
-
-
-def best_seconds(fn: Callable[[], object], repeats: int) -> float:
-    """Best wall time of ``repeats`` calls (after one warm-up call)."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def per_agent_tracks(tracks: AgentTracks) -> list[AgentTracks]:
@@ -49,9 +37,9 @@ def main() -> None:
     scenes = [make_scene(NUM_AGENTS, seed=i) for i in range(args.batch)]
     agents = per_agent_tracks(AgentTracks.from_scene(scenes[0]))
 
-    single = best_seconds(lambda: infer_actions(scenes[0], vocab, cfg), args.repeats)
-    batched = best_seconds(lambda: infer_actions(scenes, vocab, cfg), args.repeats) / len(scenes)
-    naive = best_seconds(lambda: [infer_actions(a, vocab, cfg) for a in agents], 1)
+    single = best_seconds(lambda: infer_actions(scenes[0], vocab, cfg), args.repeats, warmup=True)
+    batched = best_seconds(lambda: infer_actions(scenes, vocab, cfg), args.repeats, warmup=True) / len(scenes)
+    naive = best_seconds(lambda: [infer_actions(a, vocab, cfg) for a in agents], 1, warmup=True)
 
     print(f"tokenize_actions: {NUM_AGENTS} agents x {scenes[0].num_steps} frames, horizon "
           f"{cfg.inference.horizon}, {cfg.inference.iterations} GN iteration(s), d_a = {vocab.size}, 1 thread")

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
+
+from _timing import best_seconds
 
 from arma.data.split import ShardWriter
 from arma.data.womd import read_scenarios, write_scenarios
@@ -22,16 +22,6 @@ from arma.data.womd.proto import scenario_pb2
 from arma.data.womd.tfrecord import read_records
 
 TRAIN_SCENES = 487_000  # WOMD v1.2 training split, approximately
-
-
-def best_seconds(fn: Callable[[], object], repeats: int) -> float:
-    """Fastest of ``repeats`` runs of ``fn``."""
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def decode_only(path: Path) -> int:
