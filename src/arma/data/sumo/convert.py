@@ -116,8 +116,8 @@ class SceneBuilder:
     def scenes(self) -> Iterator[Scene]:
         for start in self.window_starts():
             window = self._window(start)
-            for ego in self._choose_egos(window):
-                yield self._scene(window, ego)
+            for ego, maneuver in self._choose_egos(window):
+                yield self._scene(window, ego, maneuver)
 
     def _window(self, start: int) -> _Window:
         log = self.log
@@ -174,26 +174,26 @@ class SceneBuilder:
             return "stop_at_red"
         return "keep_lane"
 
-    def _choose_egos(self, w: _Window) -> list[int]:
+    def _choose_egos(self, w: _Window) -> list[tuple[int, str]]:
         """Vehicles valid over the whole window, rarest maneuver category first."""
         full = np.flatnonzero(w.valid.all(axis=1) & (self.agent_type[w.agents] == AgentType.VEHICLE))
         full = [int(i) for i in full if self.ego_uses.get(int(w.agents[i]), 0) < self.cfg.max_ego_repeats]
         by_cat: dict[str, list[int]] = {}
         for i in full:
             by_cat.setdefault(self.maneuver(w, i), []).append(i)
-        chosen: list[int] = []
+        chosen: list[tuple[int, str]] = []
         while by_cat and len(chosen) < self.cfg.egos_per_window:
             cat = min(by_cat, key=lambda c: (self.counts[c], MANEUVERS.index(c)))
             pool = by_cat[cat]
-            chosen.append(pool.pop(int(self.rng.integers(len(pool)))))
+            chosen.append((pool.pop(int(self.rng.integers(len(pool)))), cat))
             self.counts[cat] += 1
-            agent = int(w.agents[chosen[-1]])
+            agent = int(w.agents[chosen[-1][0]])
             self.ego_uses[agent] = self.ego_uses.get(agent, 0) + 1
             if not pool:
                 del by_cat[cat]
         return chosen
 
-    def _scene(self, w: _Window, ego: int) -> Scene:
+    def _scene(self, w: _Window, ego: int, maneuver: str) -> Scene:
         cfg = self.cfg
         ego_xy = w.state[ego, CURRENT_INDEX, X:Y + 1]
         dist = np.linalg.norm(w.state[:, :, X:Y + 1] - ego_xy, axis=-1)  # [A, T]
@@ -243,7 +243,7 @@ class SceneBuilder:
                 "sumo_lc_maneuver": w.lc_maneuver[sel],
                 "sumo_conn_dir": self.lane_dir[w.lane[sel]],
                 "sumo_agent_name": self.log.agent_names[w.agents[sel]].astype(np.str_),
-                "sumo_ego_maneuver": np.asarray(self.maneuver(w, ego), np.str_),
+                "sumo_ego_maneuver": np.asarray(maneuver, np.str_),
                 "sumo_network": np.asarray(self.network_name, np.str_),
                 "sumo_window_start_s": np.asarray(w.start * self.log.step_length, np.float64),
             },
