@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from arma.data.codes import AgentType, MapType, SignalState, is_lane, is_road_edge, is_road_line  # noqa: E402
+from arma.data.codes import POLYGON_TYPES, AgentType, MapType, SignalState, is_lane, is_road_edge, is_road_line  # noqa: E402
 from arma.data.scene import HEADING, LENGTH, WIDTH, Scene, X, Y  # noqa: E402
 from arma.data.split import scene_files  # noqa: E402
 from arma.geometry.boxes import box_corners  # noqa: E402
@@ -31,17 +31,18 @@ _YELLOW_LINES = frozenset(range(MapType.ROAD_LINE_BROKEN_SINGLE_YELLOW, MapType.
 
 
 def draw_map(ax: plt.Axes, scene: Scene) -> None:
+    lane, edge, line = is_lane(scene.map_type), is_road_edge(scene.map_type), is_road_line(scene.map_type)
     for k in range(scene.num_map_features):
         pts, kind = scene.polyline(k)[:, :2], int(scene.map_type[k])
-        if is_lane(np.array([kind]))[0]:
+        if lane[k]:
             ax.plot(pts[:, 0], pts[:, 1], color="0.75", lw=0.6, zorder=1)
-        elif is_road_edge(np.array([kind]))[0]:
+        elif edge[k]:
             ax.plot(pts[:, 0], pts[:, 1], color="black", lw=1.2, zorder=2)
-        elif is_road_line(np.array([kind]))[0]:
+        elif line[k]:
             yellow = kind in _YELLOW_LINES
             ax.plot(pts[:, 0], pts[:, 1], color="goldenrod" if yellow else "0.55", lw=0.8,
                     ls="-" if yellow else (0, (4, 4)), zorder=2)
-        elif kind in (MapType.CROSSWALK, MapType.SPEED_BUMP, MapType.DRIVEWAY):
+        elif kind in POLYGON_TYPES:
             ax.add_patch(Polygon(pts, closed=True, fill=False, hatch="///", ec="0.6", lw=0.5, zorder=1))
         elif kind == MapType.STOP_SIGN:
             ax.plot(pts[0, 0], pts[0, 1], marker="8", color="darkred", ms=5, zorder=3)
