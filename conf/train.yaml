@@ -1,4 +1,4 @@
-# python train.py [stage=foundation] [trainer=ddp_cpu] [logger=wandb] [experiment=...] [debug=...]
+# python train.py [stage=foundation|meta|joint|long_interval|regression] [trainer=ddp_cpu] [logger=wandb] [experiment=...] [debug=...]
 # Defaults order decides what overrides what: this file (_self_) first, then the groups, then
 # experiment and debug last, so an experiment or debug preset overrides everything above it.
 defaults:
@@ -21,6 +21,9 @@ task_name: train
 seed: 0
 # Resume: a checkpoint path, or "last" with hydra.run.dir=<the run's output dir>.
 ckpt_path: null
+# stage=meta / long_interval: the foundation checkpoint to start from (null = the newest finished foundation run
+# under ${paths.log_dir}/train on the same data with the same model sizes).
+foundation_ckpt: null
 train: true
 test: false
 

@@ -23,3 +23,16 @@ def run_script(script: str, *overrides: str, check: bool = True) -> subprocess.C
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} {' '.join(overrides)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
     return proc
+
+
+def random_injector(cfg: object, std: float = 1.0) -> MetaActionInjector:  # noqa: F821
+    """A MetaActionInjector with random (not the zero-initialised) tables, so injections change the logits."""
+    import torch
+
+    from arma.models import MetaActionInjector
+
+    injector = MetaActionInjector(cfg)
+    with torch.no_grad():
+        for table in injector.tables:
+            table.weight[:-1].normal_(0.0, std)  # the last row is the 'no meta-action' padding, kept at zero
+    return injector

@@ -7,6 +7,7 @@ import math
 
 import pytest
 import torch
+from helpers import random_injector
 
 from arma.models import (
     FoundationModel,
@@ -34,7 +35,7 @@ def tiny_cfg(**overrides: object) -> ModelConfig:
 def models(cfg: ModelConfig, seed: int = 0) -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
     torch.manual_seed(seed)
     return (FoundationModel(cfg).double().eval(), MetaActionPredictor(cfg).double().eval(),
-            MetaActionInjector(cfg).double().eval())
+            random_injector(cfg).double().eval())
 
 
 def meta_labels(batch: ModelBatch, d_c: int, seed: int = 1) -> torch.Tensor:

@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 import torch
+from helpers import random_injector
 
 from arma.models import FoundationModel, MetaActionInjector, MetaActionPredictor, ModelBatch, ModelConfig
 from arma.models.random_batch import RandomSceneSizes, random_batch
@@ -25,7 +26,7 @@ STEP_FN = euler_step_fn(control_table(N_ACC, N_YAW, acc_max=3.0, yaw_max=0.5), d
 @pytest.fixture(scope="module")
 def nets() -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
     torch.manual_seed(0)
-    return FoundationModel(CFG), MetaActionPredictor(CFG), MetaActionInjector(CFG)
+    return FoundationModel(CFG), MetaActionPredictor(CFG), random_injector(CFG)
 
 
 @pytest.fixture(scope="module", params=[0, 2], ids=["all_map", "map_neighbors_2"])
@@ -33,7 +34,7 @@ def any_nets(request: pytest.FixtureRequest) -> tuple[FoundationModel, MetaActio
     """The rollout nets attending to all map tokens, and to each agent-frame's 2 nearest (of 4)."""
     cfg = dataclasses.replace(CFG, map_neighbors=request.param)
     torch.manual_seed(0)
-    return FoundationModel(cfg), MetaActionPredictor(cfg), MetaActionInjector(cfg)
+    return FoundationModel(cfg), MetaActionPredictor(cfg), random_injector(cfg)
 
 
 @pytest.fixture(scope="module")

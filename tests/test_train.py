@@ -74,7 +74,7 @@ def test_checkpoint_of_another_shape_lists_the_keys(sumo_tiny_root: Path, tmp_pa
     proc = _train(sumo_tiny_root, tmp_path / "big", "model.d_model=32",
                   f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", check=False)
     assert proc.returncode != 0
-    assert "shape mismatch" in proc.stderr and "model.head" in proc.stderr
+    assert "shape mismatch" in proc.stderr and "foundation.head" in proc.stderr
 
 
 def test_missing_cache_names_the_command(tmp_path: Path) -> None:

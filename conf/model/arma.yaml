@@ -19,3 +19,4 @@ dt: ${tokens.dt}
 max_frames: 91
 env_frame_chunk: 8
 map_neighbors: 32             # agent→map reads the 32 nearest map tokens per agent and frame (0 = all, as the paper)
+kind: arma                     # arma (AR) | regression (stage=regression)

@@ -7,3 +7,7 @@ optimizer:
   lr: 1.0e-2                   # paper: fixed, no decay
   betas: [0.98, 0.92, 0.99]
   weight_decay: 0.02
+scheduler: null                # e.g. {_target_: torch.optim.lr_scheduler.CosineAnnealingLR, _partial_: true, T_max: 1000}
+scheduler_interval: step       # step | epoch
+init: null                     # {ckpt: <path>, new: [prefixes]} starts from another run's weights (not a resume)
+freeze: []                     # submodules kept fixed and in eval mode

@@ -18,6 +18,7 @@ from arma.data.scene import DT
 
 ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
 KEY_PREFIX = "model"
+MODEL_KINDS = ("arma", "regression")
 
 
 class ModelConfigError(ValueError):
@@ -51,6 +52,9 @@ class ModelConfig:
     max_frames: int = 91  # KV-cache capacity (frames per scene window)
     env_frame_chunk: int = 8  # frames fused at once (bounds memory); 0 = all frames together
     map_neighbors: int = 0  # agent→map keys per (agent, frame): its k nearest real map tokens; 0 = all
+    kind: str = "arma"  # network: "arma" (AR foundation + meta-action modules) or "regression" (Eq. 3 baseline)
+    num_modes: int = 6  # K, trajectories the regression baseline predicts per agent
+    future_frames: int = 80  # frames the regression baseline regresses after the current one
 
     def __post_init__(self) -> None:
         for name in ("d_model", "num_heads", "num_env_layers", "num_time_layers", "num_meta_layers", "d_a",
@@ -61,6 +65,11 @@ class ModelConfig:
         _require("map_attr_dim", self.map_attr_dim, self.map_attr_dim >= 0, "must be >= 0")
         _require("env_frame_chunk", self.env_frame_chunk, self.env_frame_chunk >= 0, "must be >= 0")
         _require("map_neighbors", self.map_neighbors, self.map_neighbors >= 0, "must be >= 0")
+        _require("kind", self.kind, self.kind in MODEL_KINDS, f"must be one of {list(MODEL_KINDS)}")
+        _require("num_modes", self.num_modes, self.num_modes >= 1, "must be a positive integer")
+        _require("future_frames", self.future_frames,
+                 self.future_frames >= 1 and (self.kind != "regression" or self.future_frames < self.max_frames),
+                 f"must be a positive integer (< model.max_frames={self.max_frames} for model.kind=regression)")
         _require("num_heads", self.num_heads, self.d_model % self.num_heads == 0,
                  f"must divide model.d_model={self.d_model}")
         _require("d_model", self.d_model, self.head_dim % ROPE_2D_BLOCK == 0,

@@ -19,6 +19,12 @@ def embedding_index(meta: Tensor, num_classes: int) -> Tensor:
     return torch.where(meta < 0, torch.full_like(meta, num_classes), meta)
 
 
+def interval_injection(long_label: Tensor, frames: int, current: int) -> Tensor:
+    """A long-interval label held over frames >= current, -1 before. long_label [B, N] -> [B, N, frames]."""
+    future = torch.arange(frames, device=long_label.device) >= current  # [T]
+    return torch.where(future, long_label[..., None], torch.full_like(long_label[..., None], -1))
+
+
 def meta_embedding(cfg: ModelConfig) -> nn.Embedding:
     """d_c classes plus a zero row for 'no meta-action'."""
     return nn.Embedding(cfg.d_c + 1, cfg.d_model, padding_idx=cfg.d_c)
@@ -61,12 +67,17 @@ class MetaActionPredictor(nn.Module):
 
 
 class MetaActionInjector(nn.Module):
-    """L_time + 1 tables Embed_{l+1}(C): one injection per Attn4 layer input plus one before the head."""
+    """L_time + 1 tables Embed_{l+1}(C): one injection per Attn4 layer input plus one before the head.
+
+    The tables start at zero, so a staged model starts out exactly as its foundation.
+    """
 
     def __init__(self, cfg: ModelConfig | Mapping[str, Any] | None = None) -> None:
         super().__init__()
         self.cfg = model_config(cfg)
         self.tables = nn.ModuleList(meta_embedding(self.cfg) for _ in range(self.cfg.num_time_layers + 1))
+        for table in self.tables:
+            nn.init.zeros_(table.weight)
 
     def forward(self, meta: Tensor) -> list[Tensor]:
         """meta [B, N, F] (c_t of each frame, -1 = none) -> L_time + 1 × [B, N, F, D]."""

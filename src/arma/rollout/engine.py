@@ -25,6 +25,7 @@ from arma.rollout.meta_source import MetaSource
 from arma.rollout.sampling import SamplingConfig, draw_uniform, sample_tokens
 
 StepFn = Callable[[Tensor, Tensor], Tensor]  # (state [..., 4], token [...]) -> next state [..., 4]
+META_HORIZONS = ("frame", "interval")
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,12 @@ class RolloutConfig:
     current_index: int = 10
     full_recompute: bool = False
     keep_logits: bool = False
+    meta_horizon: str = "frame"  # "frame": c_t sampled every frame; "interval": once at the current frame, then held
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+    def __post_init__(self) -> None:
+        if self.meta_horizon not in META_HORIZONS:
+            raise ValueError(f"rollout.meta_horizon={self.meta_horizon!r}: must be one of {list(META_HORIZONS)}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> RolloutConfig:
@@ -92,11 +98,13 @@ class RolloutEngine:
             raise ValueError(f"rollout needs {frames} frames > model.max_frames={foundation.cfg.max_frames}")
 
     def run(self, batch: ModelBatch, meta_actions: Tensor | None = None, meta_source: Tensor | None = None,
-            generator: torch.Generator | None = None) -> RolloutResult:
-        """Generate. meta_actions [B, N, T] labels (history, or all frames for GIVEN), meta_source [B, N]."""
+            generator: torch.Generator | None = None, forced: Tensor | None = None) -> RolloutResult:
+        """Generate. meta_actions [B, N, T] labels (history, or all frames for GIVEN), meta_source [B, N],
+        forced [B, N, T] injection schedule (-1 = none) that overrides every source at the frames it names."""
         cfg = self.cfg
-        buf = make_buffers(batch, cfg.num_rollouts, cfg.current_index, cfg.num_steps, meta_actions, meta_source)
-        self._check_sources(buf.source)
+        buf = make_buffers(batch, cfg.num_rollouts, cfg.current_index, cfg.num_steps, meta_actions, meta_source,
+                           forced)
+        self._check_sources(buf.source, buf.forced)
         modules = [m for m in (self.foundation, self.predictor, self.injector) if m is not None]
         tokens: list[Tensor] = []
         logits: list[Tensor] = []
@@ -109,9 +117,9 @@ class RolloutEngine:
                     logits.append(step_logits)
         return self._result(batch.agent_state.shape[0], buf, tokens, logits)
 
-    def _check_sources(self, source: Tensor) -> None:
+    def _check_sources(self, source: Tensor, forced: Tensor) -> None:
         """Fail early when a meta-action source has no module to serve it."""
-        if (source != MetaSource.NONE).any() and self.injector is None:
+        if ((source != MetaSource.NONE).any() or (forced >= 0).any()) and self.injector is None:
             raise ValueError("meta_source GIVEN / PREDICTED needs a MetaActionInjector")
         if (source == MetaSource.PREDICTED).any() and self.predictor is None:
             raise ValueError("meta_source PREDICTED needs a MetaActionPredictor")
@@ -120,12 +128,16 @@ class RolloutEngine:
         """Whether some agent samples its meta-action from the predictor."""
         return self.predictor is not None and bool((buf.source == MetaSource.PREDICTED).any())
 
+    def _caches_predictor(self, buf: RolloutBuffers) -> bool:
+        """Whether the predictor runs at every frame (and so keeps a KV cache)."""
+        return self._uses_predictor(buf) and self.cfg.meta_horizon == "frame"
+
     def _new_caches(self, batch: ModelBatch, buf: RolloutBuffers) -> _Caches:
         """Map context encoded once per scene, then shared by its R rollouts; empty KV caches."""
         map_ctx = self.foundation.encode_map(batch).repeat_scenes(self.cfg.num_rollouts)
         rows, agents = buf.batch.agent_type.shape
         like = buf.batch.agent_state
-        meta = self.predictor.new_cache(rows, agents, like) if self._uses_predictor(buf) else None
+        meta = self.predictor.new_cache(rows, agents, like) if self._caches_predictor(buf) else None
         return _Caches(map_ctx=map_ctx, history=self.foundation.new_cache(rows, agents, like), meta=meta)
 
     def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None,
@@ -136,9 +148,11 @@ class RolloutEngine:
         work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
         env = self.foundation.encode_frames(work, first, frame + 1, None if caches is None else caches.map_ctx)
         keys = buf.batch.agent_keys()[:, :, first:frame + 1]  # [B*R, N, F]
-        if self._uses_predictor(buf):
+        if self._uses_predictor(buf) and (self.cfg.meta_horizon == "frame" or frame == self.cfg.current_index):
             meta_logits = self._meta_logits(buf, env, keys, frame, caches, incremental)
             self._sample_meta(buf, frame, meta_logits, generator)
+        elif self._uses_predictor(buf):
+            self._hold_meta(buf, frame)
         injections = None if self.injector is None else self.injector(buf.meta[:, :, first:frame + 1])
         history = None if caches is None else caches.history
         return self.foundation.decode_history(env, injections, keys, history)[:, :, -1]
@@ -157,8 +171,13 @@ class RolloutEngine:
         """Write sampled c_frame for PREDICTED agents into the meta buffer."""
         uniform = draw_uniform(tuple(logits.shape[:2]), generator, logits.device)
         sampled = sample_tokens(logits, self.cfg.sampling, uniform)  # [B*R, N]
-        predicted = buf.source == MetaSource.PREDICTED
-        buf.meta[:, :, frame] = torch.where(predicted, sampled, buf.meta[:, :, frame])
+        free = (buf.source == MetaSource.PREDICTED) & (buf.forced[:, :, frame] < 0)
+        buf.meta[:, :, frame] = torch.where(free, sampled, buf.meta[:, :, frame])
+
+    def _hold_meta(self, buf: RolloutBuffers, frame: int) -> None:
+        """meta_horizon=interval: PREDICTED agents keep the meta-action sampled at the current frame."""
+        free = (buf.source == MetaSource.PREDICTED) & (buf.forced[:, :, frame] < 0)
+        buf.meta[:, :, frame] = torch.where(free, buf.meta[:, :, self.cfg.current_index], buf.meta[:, :, frame])
 
     def _advance(self, buf: RolloutBuffers, frame: int, logits: Tensor, generator: torch.Generator | None) -> Tensor:
         """Sample tokens of ``frame``, integrate simulated agents into ``frame + 1``. Returns [B*R, N]."""

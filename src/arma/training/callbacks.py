@@ -40,7 +40,7 @@ class MetricsJson(Callback):
     def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self.train_seconds = time.perf_counter() - self._t0
 
-    def _write(self, trainer: L.Trainer, section: str) -> None:
+    def _write(self, trainer: L.Trainer, pl_module: L.LightningModule, section: str) -> None:
         self.sections[section] = _scalars(trainer.callback_metrics)
         ckpt = next((c for c in trainer.callbacks if isinstance(c, ModelCheckpoint)), None)
         summary = {
@@ -48,6 +48,7 @@ class MetricsJson(Callback):
             "world_size": trainer.world_size, "train_seconds": round(self.train_seconds, 3),
             "best_checkpoint": ckpt.best_model_path if ckpt else None,
             "best_score": float(ckpt.best_model_score) if ckpt and ckpt.best_model_score is not None else None,
+            "stage": pl_module.hparams.get("name"), "init_checkpoint": getattr(pl_module, "init_checkpoint", None),
         }
         if trainer.world_size > 1:
             write_json_atomic(self.path.with_name(f"{self.path.stem}.rank{trainer.global_rank}.json"), summary)
@@ -55,10 +56,10 @@ class MetricsJson(Callback):
             write_json_atomic(self.path, summary)
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self._write(trainer, "fit")
+        self._write(trainer, pl_module, "fit")
 
     def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self._write(trainer, "test")
+        self._write(trainer, pl_module, "test")
 
 
 class RngState(Callback):

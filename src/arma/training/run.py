@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+from hydra.core.hydra_config import HydraConfig
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -14,6 +15,8 @@ from arma.kinematics import ActionVocab, tokens_config
 from arma.models.config import model_config
 from arma.training.callbacks import read_metrics
 from arma.training.datamodule import ArmaDataModule, split_caches
+from arma.training.foundation_runs import resolve_foundation
+from arma.training.stages.base import StageBase
 
 log = logging.getLogger(__name__)
 
@@ -36,13 +39,26 @@ def build_datamodule(cfg: DictConfig) -> ArmaDataModule:
                           dict(loader.limit_scenes))
 
 
-def build_stage(cfg: DictConfig, model_cfg: dict[str, Any]) -> L.LightningModule:
-    """The LightningModule of ``cfg.stage`` (its ``_target_``) with the model sizes and the optimizer factory."""
+def build_stage(cfg: DictConfig, model_cfg: dict[str, Any]) -> StageBase:
+    """The LightningModule of ``cfg.stage`` (its ``_target_``) with the model sizes, optimizer and scheduler."""
     kwargs = OmegaConf.to_container(cfg.stage, resolve=True)
     cls = get_class(kwargs.pop("_target_"))
-    kwargs.pop("name")
     kwargs["optimizer"] = instantiate(cfg.stage.optimizer, _convert_="all")
+    scheduler = cfg.stage.get("scheduler")
+    kwargs["scheduler"] = None if scheduler is None else instantiate(scheduler, _convert_="all")
     return cls(model=model_cfg, **kwargs)
+
+
+def resolve_init(cfg: DictConfig) -> None:
+    """Fill ``stage.init.ckpt`` of a stage that must start from a foundation (``stage.init.required``)."""
+    init = cfg.stage.get("init")
+    if init is None or not init.get("required", False) or cfg.get("ckpt_path"):
+        return
+    overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    path = resolve_foundation(init.get("ckpt"), Path(cfg.paths.log_dir) / "train", str(cfg.data.name),
+                              OmegaConf.to_container(cfg.model, resolve=True), overrides, str(cfg.stage.name))
+    with open_dict(cfg):
+        cfg.foundation_ckpt = cfg.stage.init.ckpt = str(path.resolve())
 
 
 def _instantiate_all(group: DictConfig | None) -> list[Any]:
@@ -55,14 +71,20 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     model_cfg = resolved_model_config(cfg)
     with open_dict(cfg):
         cfg.model.d_a = model_cfg["d_a"]
+    resolve_init(cfg)
     datamodule = build_datamodule(cfg)
     stage = build_stage(cfg, model_cfg)
+    if cfg.train and not cfg.get("ckpt_path"):
+        stage.load_init()
     loggers = _instantiate_all(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=_instantiate_all(cfg.get("callbacks")), logger=loggers)
     out = Path(cfg.paths.output_dir)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
     if trainer.is_global_zero:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    for logger in loggers:
+        logger.log_hyperparams({"config": resolved})
     try:
         if cfg.train:
             trainer.fit(stage, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))

@@ -2,58 +2,32 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from typing import Any
-
-import lightning as L
 import torch
 from torch import Tensor
 
 from arma.models.foundation import FoundationModel
 from arma.training.collate import TrainBatch
-from arma.training.metrics import masked_cross_entropy, topk_accuracy
-from arma.training.state_check import check_state_shapes
+from arma.training.metrics import StepOutput, masked_cross_entropy
+from arma.training.stages.base import StageBase
 
 
-class FoundationStage(L.LightningModule):
+def token_target(batch: TrainBatch) -> Tensor:
+    """[B, N, T] control tokens of real agents (-1 ignore)."""
+    return torch.where(batch.inputs.agent_mask[..., None], batch.tokens, -1)
+
+
+class FoundationStage(StageBase):
     """CE(Â, A) over valid (agent, frame) pairs of the selected agents; inputs are the token-reconstructed states."""
 
-    def __init__(self, model: Mapping[str, Any], optimizer: Callable[..., torch.optim.Optimizer]):
-        super().__init__()
-        self.save_hyperparameters(ignore=["optimizer"])
-        self.model = FoundationModel(dict(model))
-        self.optimizer_factory = optimizer
+    def build(self) -> None:
+        self.foundation = FoundationModel(self.cfg)
 
-    def forward(self, batch: TrainBatch) -> Tensor:
-        return self.model(batch.inputs)  # [B, N, T, d_a]
+    def metric_classes(self) -> tuple[int | None, int | None]:
+        return self.cfg.d_a, None
 
-    def _step(self, batch: TrainBatch, split: str) -> Tensor:
-        logits = self(batch)
-        target = torch.where(batch.inputs.agent_mask[..., None], batch.tokens, -1)  # [B, N, T]
+    def compute(self, batch: TrainBatch) -> StepOutput:
+        logits = self.foundation(batch.inputs)  # [B, N, T, d_a]
+        target = token_target(batch)
         loss, count = masked_cross_entropy(logits, target)
-        n = int(count)
-        sync = split != "train"
-        self.log(f"{split}/loss", loss, prog_bar=True, batch_size=max(n, 1), sync_dist=sync)
-        self.log(f"{split}/token_acc", topk_accuracy(logits, target, 1), batch_size=max(n, 1), sync_dist=sync)
-        self.log(f"{split}/token_top5", topk_accuracy(logits, target, 5), batch_size=max(n, 1), sync_dist=sync)
-        self.log(f"{split}/agent_frames", float(n), reduce_fx="sum", batch_size=1, sync_dist=sync, on_step=False,
-                 on_epoch=True)
-        return loss
-
-    def training_step(self, batch: TrainBatch, batch_idx: int) -> Tensor:
-        return self._step(batch, "train")
-
-    def validation_step(self, batch: TrainBatch, batch_idx: int) -> Tensor:
-        return self._step(batch, "val")
-
-    def test_step(self, batch: TrainBatch, batch_idx: int) -> Tensor:
-        return self._step(batch, "test")
-
-    def transfer_batch_to_device(self, batch: TrainBatch, device: torch.device, dataloader_idx: int) -> TrainBatch:
-        return batch.to(device)
-
-    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        check_state_shapes(self.state_dict(), checkpoint["state_dict"], "ckpt_path")
-
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return self.optimizer_factory(params=self.parameters())
+        return StepOutput(losses={"loss": loss, "action_loss": loss}, agent_frames=int(count), token_logits=logits,
+                          token_target=target)

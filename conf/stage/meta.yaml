@@ -1,0 +1,15 @@
+# Staged fine-tuning (paper §4.2-4.3, the default): load a foundation checkpoint strictly, freeze it (eval mode,
+# no dropout), train the meta-action predictor and injector with CE(Ĉ, C) + λ·CE(Â, A).
+# foundation_ckpt=<path> picks the checkpoint; without it the newest finished stage=foundation run under
+# ${paths.log_dir}/train on the same data with the same model sizes is used.
+defaults:
+  - foundation
+  - _self_
+name: meta
+_target_: arma.training.stages.meta.MetaStage
+action_loss_weight: 1.0        # λ
+init:
+  ckpt: ${foundation_ckpt}
+  required: true               # stop at once, printing the command that trains a foundation, if none is found
+  new: [predictor., injector.] # tensors the foundation checkpoint does not have
+freeze: [foundation]

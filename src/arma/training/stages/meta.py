@@ -1,0 +1,101 @@
+"""Meta-action stages (paper §4.2-4.3, Eqs. 4-5): `stage=meta` (staged), `stage=joint`, `stage=long_interval`.
+
+The network is the foundation plus a meta-action predictor and injector; the loss is CE(Ĉ, C) + λ·CE(Â, A).
+Teacher forcing: the predictor at frame t reads C_<t (the shift inside the predictor), the injector feeds C_t
+into the action at t.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from arma.models.config import ModelConfigError
+from arma.models.foundation import FoundationModel
+from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
+from arma.training.collate import TrainBatch
+from arma.training.metrics import StepOutput, masked_cross_entropy
+from arma.training.stages.base import StageBase
+from arma.training.stages.foundation import token_target
+
+
+def frame_meta_target(batch: TrainBatch) -> Tensor:
+    """[B, N, T] frame-level meta-actions of real agents (-1 ignore)."""
+    return torch.where(batch.inputs.agent_mask[..., None], batch.meta_action, -1)
+
+
+class MetaStage(StageBase):
+    """Foundation + predictor + injector. Staged (`stage=meta`): init from a foundation, foundation frozen.
+    Joint (`stage=joint`): the same network, all of it trained from scratch."""
+
+    def __init__(self, model: Mapping[str, Any], optimizer: Callable[..., torch.optim.Optimizer],
+                 action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
+                 scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
+                 freeze: Sequence[str] = (), name: str = "") -> None:
+        if action_loss_weight < 0:
+            raise ValueError(f"stage.action_loss_weight={action_loss_weight}: must be >= 0")
+        self.action_loss_weight = float(action_loss_weight)
+        super().__init__(model, optimizer, scheduler, scheduler_interval, init, freeze, name)
+
+    def build(self) -> None:
+        self.foundation = FoundationModel(self.cfg)
+        self.predictor = MetaActionPredictor(self.cfg)
+        self.injector = MetaActionInjector(self.cfg)
+
+    @property
+    def env_frozen(self) -> bool:
+        """Whether nothing before the temporal layers trains (then T_env is computed without autograd)."""
+        f = self.foundation
+        return not any(p.requires_grad for m in (f.agent_encoder, f.map_encoder, f.fusion) for p in m.parameters())
+
+    def encode_env(self, batch: TrainBatch) -> Tensor:
+        """T_env [B, N, T, D]; without autograd when the environment encoder is frozen."""
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.env_frozen):
+            return self.foundation.encode_env(batch.inputs)
+
+    def meta_inputs(self, batch: TrainBatch) -> tuple[Tensor, Tensor]:
+        """(history fed to the predictor [B, N, T], meta-actions injected [B, N, T]); here both are C."""
+        meta = frame_meta_target(batch)
+        return meta, meta
+
+    def predict_meta(self, env: Tensor, history: Tensor, keys: Tensor, batch: TrainBatch) -> tuple[Tensor, Tensor]:
+        """(meta logits, their targets): every frame, predictor reading C_<t. -> [B, N, T, d_c], [B, N, T]."""
+        return self.predictor(env, history, keys), history
+
+    def compute(self, batch: TrainBatch) -> StepOutput:
+        keys = batch.inputs.agent_keys()  # [B, N, T]
+        env = self.encode_env(batch)
+        history, injected = self.meta_inputs(batch)
+        meta_logits, meta_target = self.predict_meta(env, history, keys, batch)
+        token_logits = self.foundation.decode_history(env, self.injector(injected), keys)  # [B, N, T, d_a]
+        tokens = token_target(batch)
+        action_loss, count = masked_cross_entropy(token_logits, tokens)
+        meta_loss, _ = masked_cross_entropy(meta_logits, meta_target)
+        loss = meta_loss + self.action_loss_weight * action_loss
+        return StepOutput(losses={"loss": loss, "action_loss": action_loss, "meta_loss": meta_loss},
+                          agent_frames=int(count), token_logits=token_logits, token_target=tokens,
+                          meta_logits=meta_logits, meta_target=meta_target)
+
+
+class LongIntervalStage(MetaStage):
+    """Eq. 4 baseline: one meta-action per agent for the whole future, predicted once at the current frame from
+    the history alone and injected unchanged at every frame from the current one on."""
+
+    def __init__(self, model: Mapping[str, Any], *args: Any, **kwargs: Any) -> None:
+        if dict(model).get("hist_ma", True):
+            raise ModelConfigError("model.hist_ma=true: stage=long_interval predicts one meta-action per interval "
+                                   "from the state history alone (no meta-action history); use model.hist_ma=false "
+                                   "(what conf/stage/long_interval.yaml sets)")
+        super().__init__(model, *args, **kwargs)
+
+    def meta_inputs(self, batch: TrainBatch) -> tuple[Tensor, Tensor]:
+        label = torch.where(batch.inputs.agent_mask, batch.long_label, -1)  # [B, N]
+        return label, interval_injection(label, batch.inputs.num_frames, batch.current_index)
+
+    def predict_meta(self, env: Tensor, history: Tensor, keys: Tensor, batch: TrainBatch) -> tuple[Tensor, Tensor]:
+        """Logits at the current frame [B, N, d_c] from frames <= current; target the long label [B, N]."""
+        now = batch.current_index + 1
+        return self.predictor(env[:, :, :now], None, keys[:, :, :now])[:, :, -1], history
