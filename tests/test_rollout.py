@@ -45,14 +45,21 @@ def batch() -> ModelBatch:
 
 
 def rollout(nets: tuple, batch: ModelBatch, full: bool, source: MetaSource = MetaSource.NONE,
-            seed: int = 7, **sampling: float) -> object:
+            seed: int = 7, forced: torch.Tensor | None = None, horizon: str = "frame", **sampling: float) -> object:
     found, pred, inj = nets
     cfg = RolloutConfig(num_rollouts=ROLLOUTS, num_steps=STEPS, current_index=CURRENT, full_recompute=full,
-                        keep_logits=True, sampling=SamplingConfig(**sampling))
+                        keep_logits=True, meta_horizon=horizon, sampling=SamplingConfig(**sampling))
     engine = RolloutEngine(found, STEP_FN, cfg, predictor=pred, injector=inj)
     meta = torch.randint(0, CFG.d_c, batch.agent_valid.shape, generator=torch.Generator().manual_seed(4))
     sources = torch.full(batch.agent_type.shape, int(source))
-    return engine.run(batch, meta, sources, generator=torch.Generator().manual_seed(seed))
+    return engine.run(batch, meta, sources, generator=torch.Generator().manual_seed(seed), forced=forced)
+
+
+def schedule(batch: ModelBatch, agent: int, start: int, frames: int, action: int) -> torch.Tensor:
+    """[B, N, T] injection of ``action`` for ``agent`` over [start, start + frames), -1 elsewhere."""
+    forced = torch.full(batch.agent_valid.shape, -1, dtype=torch.long)
+    forced[:, agent, start:start + frames] = action
+    return forced
 
 
 @pytest.mark.parametrize("source", list(MetaSource))
@@ -63,6 +70,39 @@ def test_cached_matches_full_recompute(any_nets: tuple, batch: ModelBatch, sourc
     assert torch.equal(cached.tokens, full.tokens)
     assert torch.equal(cached.meta_actions, full.meta_actions)
     torch.testing.assert_close(cached.states, full.states)
+
+
+@pytest.mark.parametrize("horizon", ["frame", "interval"])
+@pytest.mark.parametrize("source", [MetaSource.PREDICTED, MetaSource.GIVEN, MetaSource.NONE])
+def test_cached_matches_full_recompute_with_injections(any_nets: tuple, batch: ModelBatch, source: MetaSource,
+                                                       horizon: str) -> None:
+    forced = schedule(batch, agent=1, start=CURRENT + 1, frames=2, action=5)
+    cached = rollout(any_nets, batch, full=False, source=source, forced=forced, horizon=horizon)
+    full = rollout(any_nets, batch, full=True, source=source, forced=forced, horizon=horizon)
+    torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)
+    assert torch.equal(cached.tokens, full.tokens) and torch.equal(cached.meta_actions, full.meta_actions)
+
+
+def test_injection_schedule_is_in_force_then_hands_back(nets: tuple, batch: ModelBatch) -> None:
+    """Frames [11, 13) of agent 1 carry the injected class; before and after, its own predictions; the
+    injection changes its logits and leaves agent 2's (meta-actions are private) until the agents interact."""
+    forced = schedule(batch, agent=1, start=CURRENT + 1, frames=2, action=5)
+    free = rollout(nets, batch, full=False, source=MetaSource.PREDICTED, temperature=0.0)
+    out = rollout(nets, batch, full=False, source=MetaSource.PREDICTED, forced=forced, temperature=0.0)
+    steps = out.meta_actions[:, :, 1]  # [B, R, S] of agent 1
+    assert (steps[..., 1:3] == 5).all()
+    assert torch.equal(steps[..., 0], free.meta_actions[:, :, 1, 0])  # before the injection: untouched
+    assert (steps[..., 3] != 5).any() or (free.meta_actions[:, :, 1, 3] == 5).all()  # handed back to the predictor
+    assert (out.logits[:, :, 1, 1] - free.logits[:, :, 1, 1]).abs().max() > 1e-3
+    torch.testing.assert_close(out.logits[:, :, 2, :2], free.logits[:, :, 2, :2], atol=1e-5, rtol=0)
+
+
+def test_interval_horizon_holds_the_first_sampled_meta_action(nets: tuple, batch: ModelBatch) -> None:
+    out = rollout(nets, batch, full=False, source=MetaSource.PREDICTED, horizon="interval", seed=3)
+    meta = out.meta_actions  # [B, R, N, S]
+    assert (meta >= 0).all() and (meta == meta[..., :1]).all()
+    frame = rollout(nets, batch, full=False, source=MetaSource.PREDICTED, horizon="frame", seed=3).meta_actions
+    assert not (frame == frame[..., :1]).all()  # guard: per-frame sampling does change over the steps
 
 
 def test_rollouts_are_seeded_and_diverse(nets: tuple, batch: ModelBatch) -> None:

@@ -1,0 +1,207 @@
+"""The meta stages in-process on real cached SUMO samples: teacher forcing, privacy and causality of meta-actions,
+the frozen foundation, the data order of staged vs joint runs, and one rollout call for every model kind."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+from helpers import random_injector
+from hydra import compose, initialize_config_dir
+from pytorch_optimizer import Adan
+
+from arma.models.checkpoint import TrainedNetworks
+from arma.models.config import ModelConfig
+from arma.models.regression import RegressionModel
+from arma.preprocess.cache import cache_dir
+from arma.rollout import RolloutConfig, ctra_step_fn
+from arma.rollout.plan import build_plan, parse_injections
+from arma.rollout.policy import Policy
+from arma.training.collate import TrainBatch, collate_samples
+from arma.training.dataset import CacheDataset
+from arma.training.run import build_datamodule
+from arma.training.stages.meta import LongIntervalStage, MetaStage
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1, d_a=825,
+            map_points=10, dropout=0.0, env_frame_chunk=0)
+
+
+def _cfg(*overrides: str, data_dir: Path):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("train", overrides=["experiment=tiny", f"paths.data_dir={data_dir}", *overrides],
+                       return_hydra_config=True)
+
+
+@pytest.fixture(scope="module")
+def batch(sumo_tiny_root: Path) -> TrainBatch:
+    cfg = _cfg(data_dir=sumo_tiny_root)
+    data = CacheDataset(cache_dir(sumo_tiny_root / "sumo_tiny" / "val", cfg))
+    return collate_samples([data[0], data[1]])
+
+
+def _stage(cls: type = MetaStage, seed: int = 0, **model: object) -> MetaStage:
+    torch.manual_seed(seed)
+    stage = cls(model={**TINY, **model}, optimizer=lambda params: Adan(params, lr=1e-2))
+    with torch.no_grad():
+        stage.injector.tables = random_injector(stage.cfg).tables
+    return stage.eval()
+
+
+def _outputs(stage: MetaStage, batch: TrainBatch) -> tuple[torch.Tensor, torch.Tensor]:
+    with torch.no_grad():
+        out = stage.compute(batch)
+    return out.token_logits, out.meta_logits
+
+
+def _with_meta(batch: TrainBatch, meta: torch.Tensor) -> TrainBatch:
+    return dataclasses.replace(batch, meta_action=meta)
+
+
+def test_meta_actions_are_private(batch: TrainBatch) -> None:
+    """Changing agent j's meta-actions changes agent j's token and meta logits, no other agent's (§4.2)."""
+    stage = _stage()
+    tokens, meta = _outputs(stage, batch)
+    j = 2
+    changed = batch.meta_action.clone()
+    changed[:, j] = torch.where(changed[:, j] >= 0, (changed[:, j] + 3) % 8, changed[:, j])
+    tokens2, meta2 = _outputs(stage, _with_meta(batch, changed))
+    others = torch.ones(batch.meta_action.shape[1], dtype=torch.bool)
+    others[j] = False
+    assert torch.equal(tokens2[:, others], tokens[:, others]) and torch.equal(meta2[:, others], meta[:, others])
+    assert (tokens2[:, j] - tokens[:, j]).abs().max() > 1e-3 and (meta2[:, j] - meta[:, j]).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize("t", [10, 40])
+def test_future_meta_actions_do_not_reach_the_past(batch: TrainBatch, t: int) -> None:
+    """C at frames > t leaves token logits at <= t and meta logits at <= t + 1 (the shift) unchanged."""
+    stage = _stage()
+    tokens, meta = _outputs(stage, batch)
+    changed = batch.meta_action.clone()
+    changed[:, :, t + 1:] = torch.where(changed[:, :, t + 1:] >= 0, (changed[:, :, t + 1:] + 1) % 8, 1)
+    tokens2, meta2 = _outputs(stage, _with_meta(batch, changed))
+    torch.testing.assert_close(tokens2[:, :, :t + 1], tokens[:, :, :t + 1], atol=1e-6, rtol=0)
+    torch.testing.assert_close(meta2[:, :, :t + 2], meta[:, :, :t + 2], atol=1e-6, rtol=0)
+    assert (tokens2[:, :, t + 1] - tokens[:, :, t + 1]).abs().max() > 1e-3  # C_{t+1} is injected at t + 1
+    assert (meta2[:, :, t + 2] - meta[:, :, t + 2]).abs().max() > 1e-3  # and read by the predictor at t + 2
+
+
+def test_hist_ma_false_ignores_the_meta_action_history(batch: TrainBatch) -> None:
+    stage = _stage(hist_ma=False)
+    assert stage.predictor.embed is None
+    _, meta = _outputs(stage, batch)
+    _, meta2 = _outputs(stage, _with_meta(batch, (batch.meta_action + 1).clamp(max=7)))
+    assert torch.equal(meta, meta2)
+
+
+def test_frozen_foundation_stays_in_eval_mode_and_out_of_the_optimizer(batch: TrainBatch) -> None:
+    torch.manual_seed(0)
+    stage = MetaStage(model={**TINY, "dropout": 0.5}, optimizer=lambda params: Adan(params, lr=1e-2),
+                      freeze=["foundation"])
+    stage.train()
+    assert not any(m.training for m in stage.foundation.modules())
+    assert stage.predictor.training and stage.injector.training
+    opt = stage.configure_optimizers()
+    optimized = {id(p) for group in opt.param_groups for p in group["params"]}
+    assert optimized == {id(p) for p in [*stage.predictor.parameters(), *stage.injector.parameters()]}
+    assert stage.env_frozen
+    with pytest.raises(ValueError, match="stage.freeze"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), freeze=["fundation"])
+
+
+def test_untrained_injector_leaves_the_foundation_as_it_is(batch: TrainBatch) -> None:
+    """Zero-initialised injection tables: a staged model starts out exactly as its foundation."""
+    torch.manual_seed(0)
+    stage = MetaStage(model=TINY, optimizer=lambda params: Adan(params)).eval()
+    tokens, _ = _outputs(stage, batch)
+    with torch.no_grad():
+        plain = stage.foundation(batch.inputs)
+    assert torch.equal(tokens, plain)
+
+
+def test_long_interval_predicts_once_from_the_history(batch: TrainBatch) -> None:
+    stage = _stage(LongIntervalStage, hist_ma=False)
+    with torch.no_grad():
+        out = stage.compute(batch)
+    assert out.meta_logits.shape == (*batch.long_label.shape, 8) and out.meta_target.shape == batch.long_label.shape
+    state = batch.inputs.agent_state.clone()
+    state[:, :, batch.current_index + 1:, :2] += 5.0  # the future must not reach the interval prediction
+    moved = dataclasses.replace(batch, inputs=dataclasses.replace(batch.inputs, agent_state=state))
+    with torch.no_grad():
+        out2 = stage.compute(moved)
+    torch.testing.assert_close(out2.meta_logits, out.meta_logits, atol=1e-6, rtol=0)
+
+
+def test_staged_and_joint_runs_read_the_same_data_order(sumo_tiny_root: Path) -> None:
+    orders = {}
+    for stage in ("meta", "joint"):
+        dm = build_datamodule(_cfg(f"stage={stage}", "loader.batch_size=3", data_dir=sumo_tiny_root))
+        dm.setup("fit")
+        loader = dm.train_dataloader()
+        epochs = []
+        for epoch in (0, 1):
+            loader.sampler.set_epoch(epoch)
+            epochs.append([sid for b in loader for sid in b.scenario_id])
+        orders[stage] = epochs
+    assert orders["meta"] == orders["joint"]
+    assert orders["meta"][0] != orders["meta"][1] and sorted(orders["meta"][0]) == sorted(orders["meta"][1])
+
+
+def test_one_policy_runs_every_model_kind_under_an_injection(batch: TrainBatch) -> None:
+    """AR + frame-level, AR + long-interval and regression follow the injection; the foundation refuses one."""
+    vocab_step = ctra_step_fn(_vocab(), dt=0.1)
+    cfg = RolloutConfig(num_rollouts=2, num_steps=80, current_index=batch.current_index)
+    inject = parse_injections([{"agent": "ego", "frame": 10, "action": "turn_left", "frames": 80}])
+    kinds = {"meta": _stage(), "long_interval": _stage(LongIntervalStage, hist_ma=False)}
+    for name, stage in kinds.items():
+        nets = TrainedNetworks(path=Path(name), stage=name, cfg=stage.cfg, foundation=stage.foundation,
+                               predictor=stage.predictor, injector=stage.injector)
+        policy = Policy(nets, vocab_step, cfg)
+        out = policy.run(batch.inputs, _plan(batch, policy.horizon, inject), torch.Generator().manual_seed(0))
+        ego = out.meta_actions[torch.arange(2), :, batch.ego_index]  # [B, R, S]
+        assert (ego == 4).all() and out.states.shape[3] == 91
+    reg = RegressionModel(ModelConfig(**{**TINY, "kind": "regression", "future_frames": 80}))
+    nets = TrainedNetworks(path=Path("r"), stage="regression", cfg=reg.cfg, regression=reg.eval())
+    policy = Policy(nets, vocab_step, cfg)
+    plan = _plan(batch, policy.horizon, inject, others="sampled")
+    out = policy.run(batch.inputs, plan, torch.Generator().manual_seed(0))
+    ego = out.meta_actions[torch.arange(2), :, batch.ego_index]
+    assert (ego == 4).all() and out.states.shape == (2, 2, *batch.inputs.agent_state.shape[1:])
+    others = out.meta_actions[:, :, 1:][batch.agent_sim[:, None, 1:].expand(-1, 2, -1)]  # simulated non-egos
+    assert (others >= 0).all()  # sampled commands for the others, never the SAMPLE_COMMAND marker
+    found = TrainedNetworks(path=Path("f"), stage="foundation", cfg=kinds["meta"].cfg,
+                            foundation=kinds["meta"].foundation)
+    with pytest.raises(ValueError, match="takes no meta-actions"):
+        Policy(found, vocab_step, cfg).run(batch.inputs, _plan(batch, "frame", inject), None)
+
+
+def _plan(batch: TrainBatch, horizon: str, inject: list, others: str = "foundation"):
+    agent_id = torch.arange(batch.meta_action.shape[1]).expand(batch.batch_size, -1)
+    return build_plan(batch.meta_action, batch.long_label, batch.agent_sim, batch.ego_index, agent_id,
+                      batch.current_index, 80, horizon, ego="sampled", others=others, injections=inject)
+
+
+def _vocab():
+    from arma.kinematics import ActionVocab, tokens_config
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train")
+    return ActionVocab.from_config(tokens_config(cfg.tokens).vocab)
+
+
+def test_plan_errors_name_the_key(batch: TrainBatch) -> None:
+    with pytest.raises(ValueError, match=r"inject\[0\]\.action='left_turn'"):
+        parse_injections([{"agent": "ego", "frame": 10, "action": "left_turn", "frames": 5}])
+    with pytest.raises(ValueError, match=r"inject\[0\]: unknown key 'frame_count'"):
+        parse_injections([{"agent": "ego", "frame": 10, "action": "keep_lane", "frame_count": 5}])
+    late = parse_injections([{"agent": "ego", "frame": 95, "action": "keep_lane", "frames": 5}])
+    with pytest.raises(ValueError, match=r"inject\[0\]\.frame=95"):
+        _plan(batch, "frame", late)
+    ghost = batch.agent_sim.clone()
+    ghost[:, 3] = False
+    nobody = parse_injections([{"agent": 3, "frame": 10, "action": "keep_lane", "frames": 5}])
+    with pytest.raises(ValueError, match=r"inject\[0\]\.agent=3 is not a simulated agent.*simulated rows: 0 "):
+        build_plan(batch.meta_action, batch.long_label, ghost, batch.ego_index, torch.zeros_like(ghost).long(), 10,
+                   80, "frame", injections=nobody)
