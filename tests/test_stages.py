@@ -159,3 +159,17 @@ def test_long_interval_needs_hist_ma_false(sumo_tiny_root: Path, foundation: Pat
 def test_regression_stage_needs_the_regression_model(sumo_tiny_root: Path, tmp_path: Path) -> None:
     proc = _train(sumo_tiny_root, tmp_path / "reg", "stage=regression", check=False)
     assert proc.returncode != 0 and "model.kind='arma'" in proc.stderr and "model=regression" in proc.stderr
+
+
+def test_ddp_metrics_are_synced_across_ranks(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """Test-split metrics of the same weights under 2-process DDP equal one process's (states synced, not per rank)."""
+    common = ("stage=joint", "train=false", "test=true", "loader.batch_size=1")
+    _train(sumo_tiny_root, tmp_path / "one", *common)
+    _train(sumo_tiny_root, tmp_path / "ddp", *common, "trainer=ddp_cpu")
+    one = _metrics(tmp_path / "one")["test"]
+    ranks = [json.loads((tmp_path / "ddp" / f"metrics.rank{r}.json").read_text())["test"] for r in (0, 1)]
+    names = ["test/meta_acc", "test/token_acc", "test/token_top5", "test/meta_f1/keep_lane", "test/meta_f1_macro",
+             "test/agent_frames", "test/loss"]
+    for name in names:
+        assert ranks[0][name] == pytest.approx(one[name], rel=1e-5), name
+        assert ranks[1][name] == pytest.approx(one[name], rel=1e-5), name
