@@ -17,6 +17,7 @@ from arma.models.config import ModelConfig
 from arma.models.regression import RegressionModel
 from arma.preprocess.cache import cache_dir
 from arma.rollout import RolloutConfig, ctra_step_fn
+from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import build_plan, parse_injections
 from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
@@ -179,7 +180,8 @@ def test_one_policy_runs_every_model_kind_under_an_injection(batch: TrainBatch) 
 
 def _plan(batch: TrainBatch, horizon: str, inject: list, others: str = "foundation"):
     agent_id = torch.arange(batch.meta_action.shape[1]).expand(batch.batch_size, -1)
-    return build_plan(batch.meta_action, batch.long_label, batch.agent_sim, batch.ego_index, agent_id,
+    return build_plan(batch.meta_action, batch.long_label, simulated_agents(batch.inputs, batch.current_index),
+                      batch.ego_index, agent_id,
                       batch.current_index, 80, horizon, ego="sampled", others=others, injections=inject)
 
 
@@ -205,3 +207,12 @@ def test_plan_errors_name_the_key(batch: TrainBatch) -> None:
     with pytest.raises(ValueError, match=r"inject\[0\]\.agent=3 is not a simulated agent.*simulated rows: 0 "):
         build_plan(batch.meta_action, batch.long_label, ghost, batch.ego_index, torch.zeros_like(ghost).long(), 10,
                    80, "frame", injections=nobody)
+
+
+def test_stage_values_fail_naming_the_key() -> None:
+    with pytest.raises(ValueError, match=r"stage\.action_loss_weight='abc'"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), action_loss_weight="abc")
+    with pytest.raises(ValueError, match=r"stage\.scheduler_interval='batch'"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), scheduler_interval="batch")
+    with pytest.raises(ValueError, match=r"model\.kind='regression'"):
+        MetaStage(model={**TINY, "kind": "regression"}, optimizer=lambda params: Adan(params))

@@ -127,7 +127,8 @@ def test_chain_joint_hist_ma_long_interval_regression_generate(sumo_tiny_root: P
                                                                tmp_path: Path) -> None:
     """Every model kind trains from the CLI, writes a checkpoint and metrics.json, and generates."""
     runs = {"meta_hist": ("stage=meta", "model.hist_ma=true", f"foundation_ckpt={foundation}"),
-            "joint": ("stage=joint",),
+            "joint": ("stage=joint", "stage.scheduler={_target_: torch.optim.lr_scheduler.StepLR, _partial_: true, "
+                      "step_size: 1, gamma: 0.5}"),
             "long_interval": ("stage=long_interval", f"foundation_ckpt={foundation}"),
             "regression": ("model=regression", "stage=regression", "model.future_frames=80")}
     for name, overrides in runs.items():
@@ -137,7 +138,9 @@ def test_chain_joint_hist_ma_long_interval_regression_generate(sumo_tiny_root: P
         assert 0 <= metrics["fit"]["val/meta_acc"] <= 1
         nets = load_trained(tmp_path / name / "checkpoints" / "last.ckpt")
         assert nets.stage == metrics["stage"]
-    joint = _state(tmp_path / "joint" / "checkpoints" / "last.ckpt")
+    ckpt = torch.load(tmp_path / "joint" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert ckpt["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(1e-2 * 0.5 ** 2)  # 2 steps
+    joint = ckpt["state_dict"]
     base = _state(foundation)
     assert not all(torch.equal(base[k], joint[k]) for k in base)  # joint trains the foundation too
     assert "predictor.embed.weight" in _state(tmp_path / "meta_hist" / "checkpoints" / "last.ckpt")

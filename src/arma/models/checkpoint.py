@@ -54,7 +54,8 @@ def _split_state(state: dict[str, Tensor], prefix: str) -> dict[str, Tensor]:
 
 
 def load_trained(path: str | Path, map_location: str | torch.device = "cpu") -> TrainedNetworks:
-    """Rebuild the networks of a stage checkpoint (``<run>/checkpoints/*.ckpt``) and load them strictly."""
+    """Rebuild the networks of a stage checkpoint (``<run>/checkpoints/*.ckpt``), load them strictly, in eval mode
+    on ``map_location``."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"ckpt={path}: no such checkpoint")
@@ -75,5 +76,5 @@ def load_trained(path: str | Path, map_location: str | torch.device = "cpu") -> 
             module.load_state_dict(_split_state(state, name), strict=True)
         except RuntimeError as err:
             raise CheckpointError(f"{path}: the {name} weights do not fit model.* of its own config: {err}") from None
-        setattr(nets, name, module.eval())
+        setattr(nets, name, module.to(map_location).eval())
     return nets

@@ -23,6 +23,11 @@ class RolloutBuffers:
     forced: Tensor  # [B*R, N, T_total] long, injected c_t that overrides any source (-1 = none)
 
 
+def simulated_agents(batch: ModelBatch, current: int) -> Tensor:
+    """[B, N] bool: the agents a rollout generates (real, valid at the current frame)."""
+    return batch.agent_mask & batch.agent_valid[:, :, current]
+
+
 def _hold_last(x: Tensor, frames: int, dim: int) -> Tensor:
     """``x`` cut or extended to ``frames`` along ``dim`` by repeating its last entry."""
     have = x.shape[dim]
@@ -62,7 +67,7 @@ def make_buffers(batch: ModelBatch, repeats: int, current: int, steps: int, meta
     """
     frames = current + 1 + steps
     history = batch.head_frames(current + 1)
-    simulated = batch.agent_mask & batch.agent_valid[:, :, current]  # [B, N]
+    simulated = simulated_agents(batch, current)  # [B, N]
     state = torch.cat((history.agent_state, history.agent_state.new_zeros(
         *batch.agent_state.shape[:2], steps, batch.agent_state.shape[-1])), dim=2)  # [B, N, T_total, 4]
     valid = torch.cat((history.agent_valid, simulated[:, :, None].expand(-1, -1, steps)), dim=2)

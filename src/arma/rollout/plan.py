@@ -92,8 +92,9 @@ def resolve_agent(agent: str | int, ego_row: int, agent_id: Tensor, simulated: T
 def build_plan(meta_action: Tensor, long_label: Tensor, simulated: Tensor, ego_index: Tensor, agent_id: Tensor,
                current: int, num_steps: int, horizon: str, ego: str = "sampled", others: str = "foundation",
                injections: Sequence[Injection] = ()) -> MetaPlan:
-    """The plan of B scenes. meta_action [B, N, T], long_label [B, N], simulated [B, N], ego_index [B],
-    agent_id [B, N]; ``horizon`` "frame" or "interval" (the model's meta-action kind)."""
+    """The plan of B scenes. meta_action [B, N, T], long_label [B, N], simulated [B, N] (the rollout's
+    :func:`~arma.rollout.buffers.simulated_agents`), ego_index [B], agent_id [B, N]; ``horizon`` "frame" or
+    "interval" (the model's meta-action kind)."""
     for name, value in (("ego", ego), ("others", others)):
         if value not in SOURCES:
             raise ValueError(f"{name}={value!r}: must be one of {list(SOURCES)}")
@@ -107,9 +108,10 @@ def build_plan(meta_action: Tensor, long_label: Tensor, simulated: Tensor, ego_i
         if not current <= inj.frame < current + num_steps:
             raise ValueError(f"inject[{i}].frame={inj.frame}: must lie in the generated future "
                              f"[{current}, {current + num_steps - 1}] (frame {current} is the current one)")
-        if horizon == "interval" and inj.frame != current:
-            raise ValueError(f"inject[{i}].frame={inj.frame}: this model takes one meta-action per future interval, "
-                             f"injected at the current frame {current}")
+        if horizon == "interval" and (inj.frame != current or inj.frames < num_steps):
+            raise ValueError(f"inject[{i}]: this model takes one meta-action for the whole future interval: inject "
+                             f"it at frame {current} (the current one) for frames >= {num_steps}, not frame="
+                             f"{inj.frame}, frames={inj.frames}")
         for b in range(scenes):
             row = resolve_agent(inj.agent, int(ego_index[b]), agent_id[b], simulated[b], f"inject[{i}].agent")
             forced[b, row, inj.frame:inj.frame + inj.frames] = inj.action

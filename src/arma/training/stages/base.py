@@ -38,6 +38,8 @@ class StageBase(L.LightningModule):
         if self.cfg.kind != self.kind:
             raise ModelConfigError(f"model.kind={self.cfg.kind!r}: stage={name or type(self).__name__} needs "
                                    f"model.kind={self.kind!r} (model={self.kind})")
+        if scheduler_interval not in ("step", "epoch"):
+            raise ValueError(f"stage.scheduler_interval={scheduler_interval!r}: must be 'step' or 'epoch'")
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.scheduler_interval = scheduler_interval
         self.init_cfg = dict(init or {})

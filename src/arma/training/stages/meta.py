@@ -35,8 +35,8 @@ class MetaStage(StageBase):
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "") -> None:
-        if action_loss_weight < 0:
-            raise ValueError(f"stage.action_loss_weight={action_loss_weight}: must be >= 0")
+        if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
+            raise ValueError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
         self.action_loss_weight = float(action_loss_weight)
         super().__init__(model, optimizer, scheduler, scheduler_interval, init, freeze, name)
 

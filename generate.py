@@ -1,0 +1,16 @@
+"""Controllable rollouts of one scene: `python generate.py ckpt=<run>/checkpoints/last.ckpt scene=val/3
+'inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 40}]'` -> rollouts.npz, rollouts.png."""
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="generate")
+def main(cfg: DictConfig) -> None:
+    from arma.evaluation.generate import run_generate
+
+    run_generate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Using trained checkpoints: controllable generation (``generate.py``)."""

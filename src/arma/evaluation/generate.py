@@ -1,0 +1,286 @@
+"""`python generate.py ckpt=<run>/checkpoints/last.ckpt scene=val/3 'inject=[{agent: ego, frame: 10, ...}]'`:
+R rollouts of one cached scene under a meta-action plan, saved as ``rollouts.npz`` and drawn as ``rollouts.png``.
+
+Every checkpoint kind works: a foundation generates without meta-actions (and refuses injections), the meta-action
+kinds sample, replay (``log``) or take injected meta-actions, the regression baseline samples its commands.
+Bad values fail before any rollout with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from arma.data.scene import Scene
+from arma.kinematics import ActionVocab, tokens_config
+from arma.labels.meta_action import META_ACTION_NAMES
+from arma.models.checkpoint import TrainedNetworks, load_trained
+from arma.preprocess.cache import cache_dir, cache_key, load_sample, sample_files
+from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn, ctra_step_fn
+from arma.rollout.buffers import simulated_agents
+from arma.rollout.plan import SOURCES, Injection, MetaPlan, build_plan, parse_injections
+from arma.rollout.policy import Policy
+from arma.training.collate import TrainBatch, collate_samples
+from arma.utils.atomic import write_npz_atomic
+from arma.viz.rollouts import render_rollouts
+
+log = logging.getLogger(__name__)
+
+NPZ_NAME = "rollouts.npz"
+PNG_NAME = "rollouts.png"
+FOUNDATION = "foundation"
+
+
+@dataclass(frozen=True)
+class GenerateOptions:
+    """The validated values of conf/generate.yaml."""
+
+    ckpt: Path
+    split: str
+    scene: str  # an index into the split's cache, or a scenario id
+    inject: list[dict[str, Any]]  # as given
+    injections: list[Injection]
+    num_rollouts: int
+    num_steps: int
+    ego: str
+    others: str
+    seed: int
+    sampling: SamplingConfig
+    device: torch.device
+
+
+@dataclass(frozen=True)
+class GenerateOutput:
+    npz: Path
+    png: Path
+
+
+def _positive_int(value: Any, key: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{key}={value!r}: must be an integer >= {minimum}")
+    return value
+
+
+def parse_scene(value: Any) -> tuple[str, str]:
+    """``"val/3"`` or ``"val/<scenario_id>"`` -> (split, index or id)."""
+    split, _, ref = str(value).partition("/")
+    if not split or not ref:
+        raise ValueError(f"scene={value!r}: must be <split>/<index> or <split>/<scenario_id>, e.g. val/0")
+    return split, ref
+
+
+def parse_device(value: Any) -> torch.device:
+    try:
+        device = torch.device(str(value))
+    except RuntimeError as err:
+        raise ValueError(f"device={value!r}: not a torch device ({err})") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={value!r}: CUDA is not available on this machine (use device=cpu)")
+    return device
+
+
+def _source(value: Any, key: str) -> str:
+    if value not in SOURCES:
+        raise ValueError(f"{key}={value!r}: must be one of {list(SOURCES)}")
+    return str(value)
+
+
+def _inject_items(value: Any) -> list[dict[str, Any]]:
+    items = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+    if not isinstance(items, list) or not all(isinstance(item, Mapping) for item in items):
+        raise ValueError(f"inject={items!r}: must be a list like [{{agent: ego, frame: 10, "
+                         "action: left_lane_change, frames: 40}]")
+    return [dict(item) for item in items]
+
+
+def _sampling(value: Any) -> SamplingConfig:
+    values = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+    if not isinstance(values, Mapping):
+        raise ValueError(f"sampling={values!r}: must be a mapping of temperature, top_k, top_p")
+    for name, number in values.items():
+        if isinstance(number, bool) or not isinstance(number, int | float):
+            raise ValueError(f"sampling.{name}={number!r}: must be a number")
+    return SamplingConfig.from_mapping(values)
+
+
+def parse_options(cfg: DictConfig) -> GenerateOptions:
+    """Check every value of the config (no file is read); errors name the key."""
+    split, ref = parse_scene(cfg.scene)
+    inject = _inject_items(cfg.inject)
+    seed = cfg.seed
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"seed={seed!r}: must be an integer")
+    return GenerateOptions(
+        ckpt=Path(str(cfg.ckpt)), split=split, scene=ref, inject=inject, injections=parse_injections(inject),
+        num_rollouts=_positive_int(cfg.num_rollouts, "num_rollouts"),
+        num_steps=_positive_int(cfg.num_steps, "num_steps"),
+        ego=_source(cfg.ego, "ego"), others=_source(cfg.others, "others"), seed=seed,
+        sampling=_sampling(cfg.sampling), device=parse_device(cfg.device))
+
+
+def split_cache(cfg: DictConfig, split: str) -> Path:
+    """The preprocessing cache of one split of ``cfg.data`` (unknown splits fail naming ``scene``)."""
+    splits = list(cfg.data.splits)
+    if split not in splits:
+        raise ValueError(f"scene={cfg.scene}: data={cfg.data.name} has no split {split!r} (splits: {splits})")
+    path = cache_dir(Path(cfg.paths.data_dir) / cfg.data.name / split, cfg)
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess config "
+            f"(key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the same "
+            "paths.data_dir / tokens.* / labels.* / preprocess.* overrides")
+    return path
+
+
+def find_sample(cache: Path, ref: str, scene: str) -> Path:
+    """The cached sample file ``ref`` names: an index in the cache's order, else a scenario id."""
+    files = sample_files(cache)
+    if ref.isdigit() and int(ref) < len(files):
+        return files[int(ref)]
+    for path in files:
+        if path.stem.partition("-")[2] == ref and str(load_sample(path)["scenario_id"]) == ref:
+            return path
+    raise ValueError(f"scene={scene}: no scene {ref!r} in {cache} (it holds {len(files)} scenes: an index in "
+                     f"[0, {len(files)}) or a scenario id such as {files[0].stem.partition('-')[2]!r})")
+
+
+def scene_file(sample_path: Path) -> Path:
+    """The scene behind a cached sample: ``<split>/cache-<key>/shard-X/<name>`` -> ``<split>/shard-X/<name>``."""
+    return sample_path.parents[2] / sample_path.parent.name / sample_path.name
+
+
+def load_scene(sample_path: Path, scenario_id: str, scene: str) -> Scene:
+    path = scene_file(sample_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"scene={scene}: the cached sample {sample_path} has no scene file {path}")
+    loaded = Scene.load(path)
+    if loaded.scenario_id != scenario_id:
+        raise ValueError(f"scene={scene}: {path} holds scene {loaded.scenario_id!r}, its cached sample "
+                         f"{scenario_id!r} (rebuild the cache with prepare.py)")
+    return loaded
+
+
+def meta_sources(nets: TrainedNetworks, options: GenerateOptions) -> tuple[str, str]:
+    """(ego, others) sources for this checkpoint: a foundation takes none, so it refuses injections."""
+    if nets.stage != FOUNDATION:
+        return options.ego, options.others
+    if options.injections:
+        raise ValueError(f"inject: ckpt={nets.path} is a foundation checkpoint, which takes no meta-actions; "
+                         "inject needs a meta / joint / long_interval / regression checkpoint (or use inject=[])")
+    if (options.ego, options.others) != (FOUNDATION, FOUNDATION):
+        log.info("ckpt is a foundation checkpoint: ego and others run as foundation (no meta-actions)")
+    return FOUNDATION, FOUNDATION
+
+
+def check_frames(nets: TrainedNetworks, num_steps: int, current: int) -> None:
+    """The rollout fits the model: frames within model.max_frames, the regression model's fixed future."""
+    frames = current + 1 + num_steps
+    if frames > nets.cfg.max_frames:
+        raise ValueError(f"num_steps={num_steps}: {frames} frames (current frame {current} + 1 + num_steps) exceed "
+                         f"the checkpoint's model.max_frames={nets.cfg.max_frames}")
+    if nets.regression is not None and num_steps != nets.cfg.future_frames:
+        raise ValueError(f"num_steps={num_steps}: the regression checkpoint predicts model.future_frames="
+                         f"{nets.cfg.future_frames} frames")
+
+
+def step_function(cfg: DictConfig, nets: TrainedNetworks) -> StepFn:
+    """CTRA step with the vocabulary of ``cfg.tokens``, which must match the checkpoint's token classes."""
+    tokens = tokens_config(cfg.tokens)
+    vocab = ActionVocab.from_config(tokens.vocab)
+    if nets.foundation is not None and vocab.size != nets.cfg.d_a:
+        raise ValueError(f"tokens.vocab: {vocab.size} tokens (n_acc * n_yaw) but the checkpoint has model.d_a="
+                         f"{nets.cfg.d_a}; use the tokens.* config it was trained with")
+    return ctra_step_fn(vocab, tokens.dt)
+
+
+def warn_other_data(cfg: DictConfig, ckpt: Path) -> None:
+    """Log when the checkpoint's run (``<run>/config_resolved.yaml``) was trained on another dataset."""
+    run_cfg = ckpt.parent.parent / "config_resolved.yaml"
+    if not run_cfg.is_file():
+        return
+    trained_on = OmegaConf.select(OmegaConf.load(run_cfg), "data.name")
+    if trained_on is not None and trained_on != cfg.data.name:
+        log.warning("ckpt was trained on data=%s, generating on data=%s", trained_on, cfg.data.name)
+
+
+def make_plan(batch: TrainBatch, agent_id: np.ndarray, options: GenerateOptions, sources: tuple[str, str],
+              horizon: str) -> MetaPlan:
+    """The meta-action plan of one scene (wrong agents or frames fail naming inject[i].*). agent_id [N]."""
+    simulated = simulated_agents(batch.inputs, batch.current_index)
+    plan = build_plan(batch.meta_action, batch.long_label, simulated, batch.ego_index,
+                      torch.from_numpy(agent_id.astype(np.int64))[None], batch.current_index, options.num_steps,
+                      horizon, ego=sources[0], others=sources[1], injections=options.injections)
+    move = lambda t: None if t is None else t.to(options.device)  # noqa: E731
+    return MetaPlan(source=move(plan.source), meta=move(plan.meta), forced=move(plan.forced))
+
+
+def rollout_arrays(result: RolloutResult, plan: MetaPlan, batch: TrainBatch, sample: Mapping[str, np.ndarray],
+                   options: GenerateOptions, nets: TrainedNetworks, sources: tuple[str, str]) -> dict[str, np.ndarray]:
+    """The contents of rollouts.npz (the one scene's B axis dropped)."""
+    current, steps = batch.current_index, options.num_steps
+    forced = plan.forced[0, :, current:current + steps] if plan.forced is not None else None  # [N, S]
+    injected = forced.cpu().numpy() if forced is not None else np.full(result.tokens.shape[2:], -1)
+    return {
+        "states": result.states[0].float().cpu().numpy(),  # [R, N, T, 4] x, y, heading, speed
+        "valid": result.valid[0].cpu().numpy(),  # [R, N, T]
+        "tokens": result.tokens[0].cpu().numpy(),  # [R, N, S] control tokens, -1 = not simulated
+        "meta_actions": result.meta_actions[0].cpu().numpy(),  # [R, N, S] class in force at each step, -1 = none
+        "injected_action": injected.astype(np.int64),  # [N, S] the injected class per step, -1 = none
+        "step_frame": np.arange(current, current + steps),  # [S] the frame each step starts from
+        "current_index": np.asarray(current),
+        "agent_id": sample["agent_id"],  # [N]
+        "agent_index": sample["agent_index"],  # [N] row of each agent in the scene file
+        "simulated": simulated_agents(batch.inputs, current)[0].numpy(),  # [N]
+        "ego_index": np.asarray(int(batch.ego_index[0])),
+        "scenario_id": np.asarray(str(sample["scenario_id"])),
+        "inject": np.asarray(json.dumps(options.inject)),  # the injections as given
+        "ego_source": np.asarray(sources[0]),
+        "others_source": np.asarray(sources[1]),
+        "ckpt": np.asarray(str(options.ckpt)),
+        "stage": np.asarray(nets.stage),
+        "meta_action_names": np.asarray(META_ACTION_NAMES),
+    }
+
+
+def _title(scenario_id: str, nets: TrainedNetworks, options: GenerateOptions) -> str:
+    injected = "; ".join(f"{inj.agent} {META_ACTION_NAMES[inj.action]} frames {inj.frame}..{inj.frame + inj.frames - 1}"
+                         for inj in options.injections)
+    return (f"{scenario_id}  |  {nets.stage}  |  {options.num_rollouts} rollouts x {options.num_steps} steps"
+            + (f"\ninjected: {injected}" if injected else ""))
+
+
+def run_generate(cfg: DictConfig) -> GenerateOutput:
+    """Generate rollouts of ``cfg.scene`` with ``cfg.ckpt``; write rollouts.npz and rollouts.png to the run dir."""
+    options = parse_options(cfg)
+    sample_path = find_sample(split_cache(cfg, options.split), options.scene, str(cfg.scene))
+    sample = load_sample(sample_path)
+    scene = load_scene(sample_path, str(sample["scenario_id"]), str(cfg.scene))
+    batch = collate_samples([sample])
+    warn_other_data(cfg, options.ckpt)
+    nets = load_trained(options.ckpt, options.device)
+    sources = meta_sources(nets, options)
+    check_frames(nets, options.num_steps, batch.current_index)
+    policy = Policy(nets, step_function(cfg, nets), RolloutConfig(
+        num_rollouts=options.num_rollouts, num_steps=options.num_steps, current_index=batch.current_index,
+        sampling=options.sampling))
+    plan = make_plan(batch, sample["agent_id"], options, sources, policy.horizon)
+    generator = torch.Generator(device=options.device).manual_seed(options.seed)
+    result = policy.run(batch.inputs.to(options.device), plan, generator)
+    arrays = rollout_arrays(result, plan, batch, sample, options, nets, sources)
+    out = Path(cfg.paths.output_dir)
+    npz = out / NPZ_NAME
+    write_npz_atomic(npz, arrays)
+    png = render_rollouts(scene, arrays["states"], arrays["valid"], arrays["meta_actions"],
+                          arrays["injected_action"] >= 0, arrays["agent_index"], batch.current_index,
+                          out / PNG_NAME, _title(scene.scenario_id, nets, options))
+    log.info("rollouts: %s", npz)
+    log.info("picture: %s", png)
+    return GenerateOutput(npz=npz, png=png)
