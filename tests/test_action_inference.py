@@ -26,7 +26,7 @@ from arma.kinematics import (
     tokens_config,
 )
 from arma.kinematics.quality import roundtrip_errors
-from arma.kinematics.stats import action_statistics
+from arma.kinematics.stats import ACC_OUTLIER, PERCENTILES, action_statistics
 
 CONFIG = Path(__file__).resolve().parents[1] / "conf" / "tokens" / "ctra.yaml"
 CFG = tokens_config()
@@ -240,13 +240,18 @@ def test_frame_period_must_match_the_config() -> None:
 
 
 def test_action_statistics_of_token_tracks() -> None:
+    """Percentiles of tracks driven by known tokens are the percentiles of those tokens' controls."""
     scene, truth = token_scene(6, seed=11)
+    acc, yaw = (c.double().numpy() for c in VOCAB.decode(torch.from_numpy(truth[truth >= 0])))
+    vehicle = action_statistics([scene])["vehicle"]
+    assert (vehicle["count"], vehicle["moving"]) == (acc.size, acc.size)  # speeds stay in [2, 20] m/s
+    for name, controls in (("acc", acc), ("yaw", yaw)):
+        assert list(vehicle[name]) == ["p0.1", "p1", "p50", "p99", "p99.9"]
+        np.testing.assert_allclose(list(vehicle[name].values()), np.percentile(controls, PERCENTILES), atol=1e-4,
+                                   err_msg=name)
+    assert vehicle["acc_outliers"] == pytest.approx(np.mean(np.abs(acc) > ACC_OUTLIER))
     stats = action_statistics([scene, make_scene(8, seed=1)])
-    vehicle = stats["vehicle"]
-    assert set(vehicle["acc"]) == {"p0.1", "p1", "p50", "p99", "p99.9"}
-    acc_used = VOCAB.decode(torch.from_numpy(truth[truth >= 0]))[0].numpy()
-    assert vehicle["acc"]["p0.1"] >= acc_used.min() - 1e-3 and vehicle["acc"]["p99.9"] <= acc_used.max() + 1e-3
-    assert abs(vehicle["yaw"]["p50"]) < 0.3 and vehicle["count"] > 0
+    assert stats["vehicle"]["count"] > acc.size
     assert stats["pedestrian"]["acc"]["p50"] == 0.0  # make_scene pedestrians walk at constant speed
 
 

@@ -80,17 +80,21 @@ def test_logits_shapes(scene: tuple[ModelConfig, ModelBatch]) -> None:
     assert all(torch.isfinite(v).all() for v in out.values())
 
 
+@pytest.mark.parametrize(("dtype", "atol"), [(torch.float64, 1e-12), (torch.float32, 5e-6)])
 @pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
-def test_se2_invariance(ratio: float, neighbors: int) -> None:
+def test_se2_invariance(ratio: float, neighbors: int, dtype: torch.dtype, atol: float) -> None:
+    """Moving the whole scene leaves every logit unchanged: to 1e-12 in float64 (seen 6e-16; float32 poses
+    give 1e-7), to 5e-6 in float32 (seen 4e-7; a 1e-5·x leak into the relative pose gives 2e-5)."""
     cfg = tiny_cfg(position_head_ratio=ratio, map_neighbors=neighbors)
-    batch = random_batch(SIZES, seed=3).cast(torch.float64)
-    nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
+    batch = random_batch(SIZES, seed=3).cast(dtype)
+    nets, meta = [net.to(dtype) for net in models(cfg)], meta_labels(batch, cfg.d_c)
     ref = all_outputs(*nets, batch, meta)
     moved = all_outputs(*nets, se2(batch, angle=2.1, shift=(130.0, -57.0)), meta)
     keys = batch.agent_keys()  # outputs at invalid frames are never read
     for name in ref:
-        torch.testing.assert_close(moved[name][keys], ref[name][keys], atol=1e-4, rtol=0, msg=name)
+        assert ref[name].dtype == dtype
+        torch.testing.assert_close(moved[name][keys], ref[name][keys], atol=atol, rtol=0, msg=name)
 
 
 def test_relative_pose_matters(scene: tuple[ModelConfig, ModelBatch]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -103,12 +104,36 @@ def test_save_load_round_trip_is_lossless(tmp_path: Path) -> None:
     assert isinstance(loaded.current_index, int) and isinstance(loaded.scenario_id, str)
 
 
-def test_save_is_byte_deterministic_and_atomic(tmp_path: Path) -> None:
+def test_save_is_byte_deterministic_and_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Equal scenes give equal bytes (every zip member stamped 1980-01-01, not the clock); a save that fails
+    halfway leaves the old file whole."""
     scene = make_scene(seed=5)
     scene.save(tmp_path / "a.npz")
     scene.save(tmp_path / "b.npz")
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz", "b.npz"]
+    with zipfile.ZipFile(tmp_path / "a.npz") as zf:
+        members = zf.infolist()
+    assert len(members) == len(scene.to_arrays())
+    assert {m.date_time for m in members} == {(1980, 1, 1, 0, 0, 0)}
+    assert {m.compress_type for m in members} == {zipfile.ZIP_STORED}
+
+    old = (tmp_path / "a.npz").read_bytes()
+    real_writestr, written = zipfile.ZipFile.writestr, []
+
+    def fail_after_three(self: zipfile.ZipFile, info: zipfile.ZipInfo, data: bytes) -> None:
+        if len(written) == 3:
+            raise OSError("disk full")
+        real_writestr(self, info, data)
+        written.append(info)
+
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", fail_after_three)
+    with pytest.raises(OSError, match="disk full"):
+        make_scene(seed=6).save(tmp_path / "a.npz")
+    assert len(written) == 3  # the new content was partly written before the failure
+    assert (tmp_path / "a.npz").read_bytes() == old
+    assert Scene.load(tmp_path / "a.npz").equals(scene)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz", "b.npz"]  # no temp file left behind
 
 
 def test_equals_detects_a_changed_value() -> None:

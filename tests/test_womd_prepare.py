@@ -131,3 +131,26 @@ def test_bad_records_skip_lists_them_and_raise_names_them(tmp_path: Path, raw_di
     assert run.returncode != 0
     assert f"{bad}: record 1, field 'predict_index'" in run.stderr
     assert not (shard_dir(out, 3) / SUCCESS).exists()
+
+
+def test_sharded_runs_write_one_summary_per_machine(tmp_path: Path, raw_dir: Path) -> None:
+    """`data.shard=i/n` writes summary-<i>-of-<n>.json (never summary.json); machines 0/2 and 1/2 together
+    convert every file of every split exactly once."""
+    data = tmp_path / "data" / "womd"
+    files = {"train": sorted(p.name for p in (raw_dir / "training").iterdir()),
+             "val": ["validation.tfrecord-00000-of-00001"], "test": ["testing.tfrecord-00000-of-00001"]}
+    converted: dict[str, list[str]] = {split: [] for split in files}
+    for i in range(2):
+        run = _prepare(tmp_path, f"data.raw_dir={raw_dir}", f"data.shard={i}/2", "num_workers=1")
+        assert run.returncode == 0, run.stderr
+        for split, names in files.items():
+            assert sorted(p.name for p in (data / split).glob("summary*.json")) == \
+                [f"summary-{j}-of-2.json" for j in range(i + 1)], split
+            summary = json.loads((data / split / f"summary-{i}-of-2.json").read_text())
+            mine = [n for k, n in enumerate(names) if k % 2 == i]
+            assert (summary["shard"], summary["files"], summary["shards"]) == (f"{i}/2", len(names), len(mine))
+            done = sorted(read_shard_summary(d)["stats"]["file"] for d in (data / split).glob("shard-*"))
+            new = [n for n in done if n not in converted[split]]
+            assert new == mine and summary["skipped_shards"] == 0, split
+            converted[split] += new
+    assert {split: sorted(names) for split, names in converted.items()} == files

@@ -11,7 +11,11 @@ from arma.data.womd.proto.compile import PROTO_DIR, PROTOS, compile_protos, gene
 
 
 def test_generated_code_is_in_step_with_the_protos(tmp_path: Path) -> None:
-    pytest.importorskip("grpc_tools")
+    """Fails (never skips) without protoc: a stale *_pb2.py must not pass unnoticed."""
+    try:
+        import grpc_tools  # noqa: F401
+    except ImportError:
+        pytest.fail("grpcio-tools is missing: install the test extra, `pip install -e '.[test]'`", pytrace=False)
     fresh = compile_protos(tmp_path)
     assert [p.name for p in fresh] == [generated_name(name) for name in PROTOS]
     for path in fresh:

@@ -49,9 +49,15 @@ def test_gzip_written_by_the_standard_library_is_read(tmp_path: Path) -> None:
 
 
 def test_gzip_output_is_deterministic(tmp_path: Path) -> None:
+    """Equal records give equal bytes: the gzip header holds no clock (mtime 0) and no file name."""
     write_records(tmp_path / "a", RECORDS, gzip=True)
     write_records(tmp_path / "b", RECORDS, gzip=True)
-    assert (tmp_path / "a").read_bytes() == (tmp_path / "b").read_bytes()
+    data = (tmp_path / "a").read_bytes()
+    assert data == (tmp_path / "b").read_bytes()
+    assert data[:3] == b"\x1f\x8b\x08"  # magic, deflate
+    assert data[3] == 0, f"header flags {data[3]:#04x} (0x08: a file name is stored)"
+    assert data[4:8] == b"\0\0\0\0", f"header mtime {struct.unpack('<I', data[4:8])[0]} is not 0"
+    assert gzip.decompress(data) == b"".join(frame(r) for r in RECORDS)
 
 
 def _corrupt(path: Path, offset: int) -> None:
