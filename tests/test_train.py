@@ -28,39 +28,121 @@ def test_run_writes_logs_checkpoints_and_summary(sumo_tiny_root: Path, tmp_path:
     _train(sumo_tiny_root, run)
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["global_step"] == 3
-    assert 0 < metrics["fit"]["val/loss"] < 10 and 0 <= metrics["fit"]["val/token_acc"] <= 1
     assert metrics["fit"]["val/token_top5"] >= metrics["fit"]["val/token_acc"]
     assert (run / "checkpoints" / "last.ckpt").is_file() and Path(metrics["best_checkpoint"]).is_file()
     csv = (run / "csv" / "metrics.csv").read_text().splitlines()
     assert "val/loss" in csv[0] and len(csv) > 1
     assert "d_a: 825" in (run / "config_resolved.yaml").read_text()
+    val_loss, val_acc = _val_scores(Path(metrics["best_checkpoint"]), sumo_tiny_root, scenes=4)
+    assert metrics["fit"]["val/loss"] == pytest.approx(val_loss, rel=1e-5)
+    assert metrics["best_score"] == pytest.approx(val_loss, rel=1e-5)
+    assert metrics["fit"]["val/token_acc"] == pytest.approx(val_acc, rel=1e-5)
+
+
+def _val_scores(ckpt: Path, data_root: Path, scenes: int) -> tuple[float, float]:
+    """Token CE and accuracy of a checkpoint on the first val scenes, recomputed outside Lightning."""
+    from omegaconf import OmegaConf
+
+    from arma.models.checkpoint import load_trained
+    from arma.preprocess.cache import cache_dir
+    from arma.training.collate import collate_samples
+    from arma.training.dataset import CacheDataset
+    from arma.training.stages.foundation import token_target
+
+    run_cfg = OmegaConf.load(ckpt.parents[1] / "config_resolved.yaml")
+    data = CacheDataset(cache_dir(data_root / "sumo_tiny" / "val", run_cfg), limit=scenes)
+    nets = load_trained(ckpt)
+    ce, hits, count = 0.0, 0, 0
+    with torch.no_grad():
+        for start in range(0, len(data), run_cfg.loader.batch_size):
+            batch = collate_samples([data[i] for i in range(start, min(start + run_cfg.loader.batch_size, len(data)))])
+            logits, target = nets.foundation(batch.inputs), token_target(batch)
+            keep = target >= 0
+            ce += float(torch.nn.functional.cross_entropy(logits[keep], target[keep], reduction="sum"))
+            hits += int((logits[keep].argmax(-1) == target[keep]).sum())
+            count += int(keep.sum())
+    return ce / count, hits / count
 
 
 def test_resume_from_last_matches_an_uninterrupted_run(sumo_tiny_root: Path, tmp_path: Path) -> None:
-    straight, split = tmp_path / "straight", tmp_path / "split"
+    straight, split, altered = tmp_path / "straight", tmp_path / "split", tmp_path / "altered"
     _train(sumo_tiny_root, straight, "trainer.max_epochs=2")
-    _train(sumo_tiny_root, split, "trainer.max_epochs=1")
-    _train(sumo_tiny_root, split, "trainer.max_epochs=2", "ckpt_path=last")
+    for run in (split, altered):
+        _train(sumo_tiny_root, run, "trainer.max_epochs=1")
+    ckpt = torch.load(altered / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    first = next(iter(ckpt["state_dict"]))
+    ckpt["state_dict"][first] += 1e-3  # a resume that ignores its checkpoint ends like the straight run
+    torch.save(ckpt, altered / "checkpoints" / "last.ckpt")
+    resumed = _train(sumo_tiny_root, split, "trainer.max_epochs=2", "ckpt_path=last")
+    assert f"Restored all states from the checkpoint at {split / 'checkpoints' / 'last.ckpt'}" in resumed.stdout
+    _train(sumo_tiny_root, altered, "trainer.max_epochs=2", "ckpt_path=last")
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(split / "checkpoints" / "last.ckpt")
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not torch.equal(a[first], _weights(altered / "checkpoints" / "last.ckpt")[first])
     assert json.loads((split / "metrics.json").read_text())["global_step"] == 6
 
 
+def test_resume_without_a_checkpoint_fails(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    proc = _train(sumo_tiny_root, tmp_path / "empty", "ckpt_path=last", check=False)
+    assert proc.returncode != 0 and "ckpt_path=last: no last*.ckpt in" in proc.stderr
+    proc = _train(sumo_tiny_root, tmp_path / "empty", f"ckpt_path={tmp_path / 'nope.ckpt'}", check=False)
+    assert proc.returncode != 0 and "nope.ckpt: no such checkpoint" in proc.stderr
+
+
 def test_ddp_on_cpu_ranks_agree(sumo_tiny_root: Path, tmp_path: Path) -> None:
-    run = tmp_path / "ddp"
-    _train(sumo_tiny_root, run, "trainer=ddp_cpu", "trainer.limit_val_batches=1")
+    run, one = tmp_path / "ddp", tmp_path / "one"
+    _train(sumo_tiny_root, run, "trainer=ddp_cpu", "trainer.limit_val_batches=1.0")
+    _train(sumo_tiny_root, one, "trainer.limit_val_batches=1.0")
     ranks = [json.loads((run / f"metrics.rank{r}.json").read_text()) for r in (0, 1)]
     assert all(m["world_size"] == 2 for m in ranks)
-    assert ranks[0]["fit"]["val/loss"] == pytest.approx(ranks[1]["fit"]["val/loss"], rel=1e-6)
+    assert ranks[0]["weights_sha256"] == ranks[1]["weights_sha256"]  # same weights after the all-reduced steps
     assert ranks[0]["global_step"] == ranks[1]["global_step"] == 3
+    single = json.loads((one / "metrics.json").read_text())
+    assert ranks[0]["fit"]["val/agent_frames"] == single["fit"]["val/agent_frames"]  # 4 val scenes, 2 per rank
+    assert ranks[0]["weights_sha256"] != single["weights_sha256"]  # each rank trained on its own share
+
+
+def test_ranks_read_disjoint_shares_that_cover_the_data() -> None:
+    from arma.training.sampler import EpochShuffleSampler
+
+    for n, world in ((10, 2), (11, 2), (7, 3)):
+        shares = [list(EpochShuffleSampler(range(n), seed=3, rank=r, world=world)) for r in range(world)]
+        assert len({len(s) for s in shares}) == 1  # equal lengths: DDP steps stay in lockstep
+        seen = [i for share in shares for i in share]
+        assert set(seen) == set(range(n)) and len(seen) - n < world  # all covered; padding only to even the shares
+        if n % world == 0:
+            assert len(seen) == len(set(seen))  # disjoint
+    sampler = EpochShuffleSampler(range(10), seed=3, rank=0, world=1)
+    full = list(sampler)
+    sampler.resume_at(0, 4)
+    assert list(sampler) == full[4:] and list(sampler) == full  # the skip applies to one pass of its epoch only
+    sampler.set_epoch(1)
+    assert list(sampler) != full
 
 
 def test_wandb_logger_runs_offline(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """The offline run file holds the metrics, the summary and the resolved config (read back without wandb)."""
+    from arma.utils.wandb_offline import read_offline_run
+
     run = tmp_path / "wandb"
     _train(sumo_tiny_root, run, "logger=wandb", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1")
-    assert list((run / "wandb").glob("offline-run-*"))
+    files = list((run / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(files) == 1
+    logged = read_offline_run(files[0])
+    fit = json.loads((run / "metrics.json").read_text())["fit"]
+    assert any(row.get("val/loss") == pytest.approx(fit["val/loss"]) for row in logged.history)
+    assert any("train/epoch_seconds" in row for row in logged.history)
+    assert logged.summary["val/token_acc"] == pytest.approx(fit["val/token_acc"])
+    assert logged.config["config"]["stage"]["name"] == "foundation"
+    assert logged.config["config"]["model"]["d_model"] == 16 and logged.config["config"]["data"]["name"] == "sumo_tiny"
     assert (run / "csv" / "metrics.csv").is_file()
+    corrupt = tmp_path / "corrupt.wandb"
+    data = bytearray(files[0].read_bytes())
+    data[20] ^= 0xFF
+    corrupt.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="corrupt record at byte 7"):
+        read_offline_run(corrupt)
 
 
 def test_bad_model_config_fails_naming_the_key(sumo_tiny_root: Path, tmp_path: Path) -> None:
@@ -82,7 +164,23 @@ def test_missing_cache_names_the_command(tmp_path: Path) -> None:
     assert proc.returncode != 0 and "python prepare.py data=sumo_tiny" in proc.stderr
 
 
-def test_killed_run_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path) -> None:
+def test_overfit_preset_learns_one_batch(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """`debug=overfit` takes effect and training learns: the loss on one batch falls far below ln d_a."""
+    import csv
+    import math
+
+    run = tmp_path / "overfit"
+    run_script("train.py", "experiment=tiny", "debug=overfit", f"paths.data_dir={sumo_tiny_root}",
+               f"hydra.run.dir={run}", "trainer.max_epochs=15", "trainer.log_every_n_steps=1")
+    rows = [r for r in csv.DictReader((run / "csv" / "metrics.csv").open()) if r.get("train/loss")]
+    losses = [float(r["train/loss"]) for r in rows]
+    assert len(losses) == 15  # one batch per epoch: the preset's overfit_batches=1 is in force
+    assert losses[0] > 0.8 * math.log(825) and losses[-1] < 0.5 * math.log(825)
+
+
+def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """SIGKILL after a mid-epoch step checkpoint; the resume skips the batches already trained on, restores
+    optimizer and RNG states, and ends bit for bit where an uninterrupted run ends."""
     import signal
     import subprocess
     import sys
@@ -90,8 +188,9 @@ def test_killed_run_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: 
 
     from helpers import ROOT, clean_env
 
-    args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_train_batches=4",
-            "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", "trainer.max_epochs=3"]
+    args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_train_batches=8",
+            "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", "trainer.max_epochs=2", "loader.batch_size=1",
+            "callbacks.step_checkpoint.every_n_train_steps=3"]
     straight, killed = tmp_path / "straight", tmp_path / "killed"
     run_script("train.py", *args, f"hydra.run.dir={straight}")
     proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args, f"hydra.run.dir={killed}"], cwd=ROOT,
@@ -99,13 +198,16 @@ def test_killed_run_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: 
     last = killed / "checkpoints" / "last.ckpt"
     deadline = time.monotonic() + 300
     while not last.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
+        time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL, "training finished before it could be killed"
-    assert not list(killed.glob("metrics.json"))
-    run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
+    state = torch.load(last, map_location="cpu", weights_only=False)
+    assert state["ArmaDataModule"] == {"epoch": 0, "batches": 3}  # killed mid-epoch, after step 3 of 8
+    resumed = run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
+    assert "Restored all states from the checkpoint" in resumed.stdout
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
     assert all(torch.equal(a[k], b[k]) for k in a)
+    assert json.loads((killed / "metrics.json").read_text())["global_step"] == 16
 
 
 def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> None:
@@ -118,3 +220,6 @@ def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> N
     assert all(json.loads((p / "metrics.json").read_text())["global_step"] == 1 for p in jobs)
     lrs = {float(OmegaConf.load(p / "config_resolved.yaml").stage.optimizer.lr) for p in jobs}
     assert lrs == {3e-3, 1e-2, 3e-2}
+    used = {torch.load(p / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+            ["optimizer_states"][0]["param_groups"][0]["lr"] for p in jobs}
+    assert used == lrs  # each job's optimizer really ran with its value

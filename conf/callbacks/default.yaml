@@ -7,6 +7,14 @@ model_checkpoint:
   save_top_k: 1
   save_last: true
   auto_insert_metric_name: false
+  enable_version_counter: false
+step_checkpoint:               # last.ckpt every N optimizer steps too, so a killed run resumes mid-epoch
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  every_n_train_steps: 10
+  save_top_k: 0
+  save_last: true
+  enable_version_counter: false  # one last.ckpt, whichever callback wrote it last
 rich_progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar
 metrics_json:

@@ -1,3 +1,4 @@
+# @package _global_
 # A few batches per epoch, loggers kept.
 trainer:
   max_epochs: 2

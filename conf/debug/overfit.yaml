@@ -1,3 +1,4 @@
+# @package _global_
 # Overfit one batch: the loss must fall towards zero.
 trainer:
   max_epochs: 50

@@ -1,3 +1,4 @@
+# @package _global_
 trainer:
   max_epochs: 1
   limit_train_batches: 10

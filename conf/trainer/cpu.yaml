@@ -7,6 +7,7 @@ gradient_clip_val: 1.0
 deterministic: true
 log_every_n_steps: 10
 num_sanity_val_steps: 0
+use_distributed_sampler: false   # the DataModule's sampler splits the data across ranks itself (resumable)
 plugins:
   - _target_: arma.training.checkpoint_io.AtomicCheckpointIO
 limit_train_batches: 1.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -42,13 +43,14 @@ class MetricsJson(Callback):
 
     def _write(self, trainer: L.Trainer, pl_module: L.LightningModule, section: str) -> None:
         self.sections[section] = _scalars(trainer.callback_metrics)
-        ckpt = next((c for c in trainer.callbacks if isinstance(c, ModelCheckpoint)), None)
+        ckpt = next((c for c in trainer.callbacks if isinstance(c, ModelCheckpoint) and c.monitor), None)
         summary = {
             **self.sections, "global_step": trainer.global_step, "epoch": trainer.current_epoch,
             "world_size": trainer.world_size, "train_seconds": round(self.train_seconds, 3),
             "best_checkpoint": ckpt.best_model_path if ckpt else None,
             "best_score": float(ckpt.best_model_score) if ckpt and ckpt.best_model_score is not None else None,
             "stage": pl_module.hparams.get("name"), "init_checkpoint": getattr(pl_module, "init_checkpoint", None),
+            "weights_sha256": weights_digest(pl_module),
         }
         if trainer.world_size > 1:
             write_json_atomic(self.path.with_name(f"{self.path.stem}.rank{trainer.global_rank}.json"), summary)
@@ -85,6 +87,15 @@ class CpuThreads(Callback):
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         if trainer.strategy.root_device.type == "cpu" and trainer.num_devices > 1:
             torch.set_num_threads(max(1, (os.cpu_count() or 1) // trainer.num_devices))
+
+
+def weights_digest(module: torch.nn.Module) -> str:
+    """SHA-256 of every state tensor's bytes in order: equal digests = bit-identical weights (e.g. across ranks)."""
+    digest = hashlib.sha256()
+    for name, tensor in module.state_dict().items():
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().view(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
 
 
 def read_metrics(path: str | Path) -> dict[str, Any]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import lightning as L
+import torch
 from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
@@ -45,6 +46,7 @@ class ArmaDataModule(L.LightningDataModule):
         self.seed = seed
         self.limit_scenes = limit_scenes or {}
         self.datasets: dict[str, CacheDataset] = {}
+        self._resume: dict[str, int] = {}  # {"epoch", "batches"} of a mid-epoch checkpoint being resumed
 
     def setup(self, stage: str | None = None) -> None:
         for split, path in self.caches.items():
@@ -56,11 +58,30 @@ class ArmaDataModule(L.LightningDataModule):
             raise KeyError(f"data.splits has no {split!r} split")
         data = self.datasets[split]
         return DataLoader(
-            data, batch_size=self.batch_size, sampler=EpochShuffleSampler(data, self.seed) if shuffle else None,
-            num_workers=self.num_workers, collate_fn=collate_samples, persistent_workers=self.num_workers > 0)
+            data, batch_size=self.batch_size, sampler=EpochShuffleSampler(data, self.seed, shuffle=shuffle),
+            num_workers=self.num_workers, collate_fn=collate_samples, persistent_workers=self.num_workers > 0,
+            generator=torch.Generator().manual_seed(self.seed))  # its own: iter() must not draw from the global RNG
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
+        loader = self._loader("train", shuffle=True)
+        if self._resume:
+            loader.sampler.resume_at(self._resume["epoch"], self._resume["batches"] * self.batch_size)
+            self._resume = {}
+        return loader
+
+    def state_dict(self) -> dict[str, int]:
+        """Where training stands in the epoch (saved in every checkpoint, read back by a resume): the sampler's
+        epoch and the batches of it already trained on (0 once the epoch's training part is complete)."""
+        trainer = getattr(self, "trainer", None)
+        if trainer is None:
+            return {}
+        done = trainer.fit_loop.epoch_loop.batch_progress.current.processed
+        if done >= trainer.num_training_batches:
+            done = 0
+        return {"epoch": trainer.fit_loop.epoch_progress.current.processed, "batches": done}
+
+    def load_state_dict(self, state_dict: dict[str, int]) -> None:
+        self._resume = dict(state_dict)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)

@@ -61,6 +61,22 @@ def resolve_init(cfg: DictConfig) -> None:
         cfg.foundation_ckpt = cfg.stage.init.ckpt = str(path.resolve())
 
 
+def resume_path(cfg: DictConfig) -> str | None:
+    """``ckpt_path``, with ``last`` resolved to the run's newest ``checkpoints/last*.ckpt``; none there fails."""
+    path = cfg.get("ckpt_path")
+    if path != "last":
+        if path and not Path(path).is_file():
+            raise FileNotFoundError(f"ckpt_path={path}: no such checkpoint")
+        return path
+    folder = Path(cfg.paths.output_dir) / "checkpoints"
+    found = sorted(folder.glob("last*.ckpt"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        raise FileNotFoundError(f"ckpt_path=last: no last*.ckpt in {folder} to resume from; pass "
+                                "hydra.run.dir=<the run's directory>, or drop ckpt_path to start afresh")
+    log.info("resuming from %s", found[-1])
+    return str(found[-1])
+
+
 def _instantiate_all(group: DictConfig | None) -> list[Any]:
     return [instantiate(c) for c in (group or {}).values() if c is not None and "_target_" in c]
 
@@ -83,11 +99,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if trainer.is_global_zero:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    for logger in loggers:
-        logger.log_hyperparams({"config": resolved})
+    stage.run_config = resolved  # logged by every logger in the stage's setup, inside the training processes
     try:
         if cfg.train:
-            trainer.fit(stage, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+            trainer.fit(stage, datamodule=datamodule, ckpt_path=resume_path(cfg))
         if cfg.test:
             best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
             trainer.test(stage, datamodule=datamodule, ckpt_path=best or None)

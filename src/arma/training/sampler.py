@@ -1,27 +1,64 @@
-"""Shuffling that depends only on (seed, epoch), so a resumed run sees the same order as an uninterrupted one."""
+"""Seeded, rank-aware sampling: the order depends only on (seed, epoch), each DDP rank reads a disjoint share,
+and a resumed run can skip the part of an epoch it has already trained on."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sized
 
 import torch
+import torch.distributed as dist
 from torch.utils.data import Sampler
 
 
-class EpochShuffleSampler(Sampler[int]):
-    """A fresh permutation per epoch from ``seed + epoch`` (Lightning calls :meth:`set_epoch`)."""
+def rank_and_world() -> tuple[int, int]:
+    """(rank, world size) of the default process group, (0, 1) without one."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
 
-    def __init__(self, data: Sized, seed: int):
+
+class EpochShuffleSampler(Sampler[int]):
+    """Rank r of W reads positions r, r + W, ... of a permutation from ``seed + epoch`` (the identity when not
+    ``shuffle``), padded by wrapping around so every rank reads ``ceil(n / W)`` samples (as torch's
+    DistributedSampler). Lightning calls :meth:`set_epoch`; :meth:`resume_at` drops the part of an epoch already
+    trained on."""
+
+    def __init__(self, data: Sized, seed: int, shuffle: bool = True, rank: int | None = None,
+                 world: int | None = None):
         self.n = len(data)
+        self.fixed_rank = None if rank is None or world is None else (rank, world)  # else the process group's
         self.seed = seed
+        self.shuffle = shuffle
         self.epoch = 0
+        self._resume: tuple[int, int] | None = None
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
+    def resume_at(self, epoch: int, samples: int) -> None:
+        """The pass of ``epoch`` starts ``samples`` samples into this rank's share (mid-epoch resume)."""
+        self._resume = (epoch, samples)
+
+    def indices(self) -> list[int]:
+        """This rank's share of the current epoch, in order."""
+        rank, world = self.rank_and_world()
+        if self.shuffle:
+            order = torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed + self.epoch)).tolist()
+        else:
+            order = list(range(self.n))
+        total = math.ceil(self.n / world) * world
+        order = (order * math.ceil(total / max(self.n, 1)))[:total]
+        return order[rank:total:world]
+
     def __iter__(self) -> Iterator[int]:
-        g = torch.Generator().manual_seed(self.seed + self.epoch)
-        return iter(torch.randperm(self.n, generator=g).tolist())
+        skip = 0
+        if self._resume is not None and self._resume[0] == self.epoch:
+            skip, self._resume = self._resume[1], None
+        return iter(self.indices()[skip:])
+
+    def rank_and_world(self) -> tuple[int, int]:
+        return self.fixed_rank or rank_and_world()
 
     def __len__(self) -> int:
-        return self.n
+        return math.ceil(self.n / self.rank_and_world()[1])

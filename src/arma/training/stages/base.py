@@ -47,6 +47,7 @@ class StageBase(L.LightningModule):
         self.frozen = freeze_modules(self, list(freeze))
         self.metrics = nn.ModuleDict({split: StageMetrics(*self.metric_classes()) for split in EVAL_SPLITS})
         self.init_report: InitReport | None = None
+        self.run_config: dict[str, Any] | None = None  # the resolved run config, for the loggers
         self._epoch_t0 = self._epoch_t1 = 0.0
         self._epoch_frames = 0
 
@@ -123,6 +124,12 @@ class StageBase(L.LightningModule):
             self.log("train/meta_acc", topk_accuracy(out.meta_logits.detach(), out.meta_target, 1), batch_size=n)
         self.log(f"{split}/agent_frames", float(out.agent_frames), reduce_fx="sum", batch_size=1, sync_dist=sync,
                  on_step=False, on_epoch=True)
+
+    def setup(self, stage: str) -> None:
+        """Give every logger the resolved run config (rank zero only; after the DDP processes start)."""
+        if self.run_config is not None:
+            for logger in self.loggers:
+                logger.log_hyperparams({"config": self.run_config})
 
     def on_validation_epoch_end(self) -> None:
         self._log_per_class("val")
