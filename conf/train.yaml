@@ -30,7 +30,7 @@ test: false
 loader:
   batch_size: 8          # scenes per batch and process (paper: 64 on 8 GPUs)
   num_workers: 0         # DataLoader worker processes
-  limit_scenes:          # first N scenes of a split (null = all); CPU-sized by default
+  limit_scenes:          # N scenes of a split spread evenly over it (every network; null = all); CPU-sized
     train: 256
     val: 128
     test: null

@@ -223,3 +223,13 @@ def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> N
     used = {torch.load(p / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
             ["optimizer_states"][0]["param_groups"][0]["lr"] for p in jobs}
     assert used == lrs  # each job's optimizer really ran with its value
+
+
+def test_limited_splits_spread_evenly(sumo_tiny_root: Path) -> None:
+    """loader.limit_scenes keeps scenes spread over the split (every network), not its first ones."""
+    from arma.training.dataset import CacheDataset, spread
+
+    assert spread(10, 4) == [0, 2, 5, 7] and spread(3, None) == [0, 1, 2] and spread(3, 5) == [0, 1, 2]
+    cache = next((sumo_tiny_root / "sumo_tiny" / "val").glob("cache-*"))
+    full, limited = CacheDataset(cache), CacheDataset(cache, limit=4)
+    assert limited.files == [full.files[i] for i in (0, 2, 5, 7)]

@@ -10,14 +10,21 @@ from torch.utils.data import Dataset
 from arma.preprocess.cache import load_sample, sample_files
 
 
+def spread(count: int, limit: int | None) -> list[int]:
+    """``limit`` indices spread evenly over ``range(count)`` (all of them without a limit): every part of the
+    split is represented, e.g. every road network of a SUMO split, whose shards follow the networks."""
+    if limit is None or limit >= count:
+        return list(range(count))
+    return [i * count // limit for i in range(limit)]
+
+
 class CacheDataset(Dataset):
-    """Samples of one split's cache, in the cache's fixed order (``limit`` keeps the first ones)."""
+    """Samples of one split's cache, in the cache's fixed order; ``limit`` keeps that many, spread evenly."""
 
     def __init__(self, cache: str | Path, limit: int | None = None):
         self.cache = Path(cache)
-        self.files = sample_files(self.cache)
-        if limit is not None:
-            self.files = self.files[:limit]
+        files = sample_files(self.cache)
+        self.files = [files[i] for i in spread(len(files), limit)]
         if not self.files:
             raise FileNotFoundError(f"{self.cache}: cache has no samples")
 
