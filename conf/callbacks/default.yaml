@@ -20,6 +20,8 @@ rich_progress_bar:
 metrics_json:
   _target_: arma.training.callbacks.MetricsJson
   path: ${paths.output_dir}/metrics.json
+elapsed_time:
+  _target_: arma.training.callbacks.ElapsedTime
 rng_state:
   _target_: arma.training.callbacks.RngState
 cpu_threads:

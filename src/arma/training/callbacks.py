@@ -64,6 +64,20 @@ class MetricsJson(Callback):
         self._write(trainer, pl_module, "test")
 
 
+class ElapsedTime(Callback):
+    """Logs ``time/elapsed_s`` (wall seconds since fit start) at every validation, for learning curves over time."""
+
+    def __init__(self) -> None:
+        self._t0 = 0.0
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t0 = time.perf_counter()
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.state.fn == "fit":
+            pl_module.log("time/elapsed_s", time.perf_counter() - self._t0)
+
+
 class RngState(Callback):
     """Saves the Python, numpy and torch random states in checkpoints and restores them on resume, so dropout
     and sampling continue exactly where an interrupted run stopped."""
