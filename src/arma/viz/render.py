@@ -84,6 +84,11 @@ def render_scene(scene: Scene, out: str | Path, frame: int | None = None, margin
     ax.set_aspect("equal")
     ax.set_title(f"{scene.scenario_id}  (frame {frame}, t = {scene.timestamps[frame]:.1f} s)", fontsize=8)
     ax.tick_params(labelsize=6)
+    return save_figure(fig, out)
+
+
+def save_figure(fig: plt.Figure, out: str | Path) -> Path:
+    """Write ``fig`` as a PNG at ``out`` (folders created) and close it."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")

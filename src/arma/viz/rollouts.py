@@ -18,7 +18,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from arma.data.scene import Scene, X, Y  # noqa: E402
 from arma.labels.meta_action import META_ACTION_NAMES, MetaAction  # noqa: E402
-from arma.viz.render import draw_agents, draw_map, draw_signals  # noqa: E402
+from arma.viz.render import draw_agents, draw_map, draw_signals, save_figure  # noqa: E402
 
 META_ACTION_COLORS: dict[int, str] = {
     MetaAction.STATIONARY: "tab:brown", MetaAction.KEEP_LANE: "tab:blue",
@@ -120,8 +120,4 @@ def render_rollouts(scene: Scene, states: np.ndarray, valid: np.ndarray, meta_ac
     _frame(ax, runs, scene.agent_state[rows, current, X:Y + 1], margin)
     ax.set_title(title or f"{scene.scenario_id}: {states.shape[0]} rollouts", fontsize=8)
     ax.tick_params(labelsize=6)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
