@@ -176,3 +176,15 @@ def test_ddp_metrics_are_synced_across_ranks(sumo_tiny_root: Path, tmp_path: Pat
     for name in names:
         assert ranks[0][name] == pytest.approx(one[name], rel=1e-5), name
         assert ranks[1][name] == pytest.approx(one[name], rel=1e-5), name
+
+
+def test_resumed_staged_run_keeps_its_foundation(sumo_tiny_root: Path, foundation: Path, meta_run: Path,
+                                                 tmp_path: Path) -> None:
+    """`ckpt_path=last` on a staged run resumes without looking for a foundation and records the original one."""
+    run = tmp_path / "resumed"
+    _train(sumo_tiny_root, run, "stage=meta", f"foundation_ckpt={foundation}", "model.hist_ma=false")
+    resumed = _train(sumo_tiny_root, run, "stage=meta", "model.hist_ma=false", "ckpt_path=last",
+                     "trainer.max_epochs=2")
+    assert "Restored all states from the checkpoint" in resumed.stdout
+    metrics = _metrics(run)
+    assert metrics["global_step"] == 4 and metrics["init_checkpoint"] == str(foundation.resolve())

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -49,16 +50,22 @@ def build_stage(cfg: DictConfig, model_cfg: dict[str, Any]) -> StageBase:
     return cls(model=model_cfg, **kwargs)
 
 
-def resolve_init(cfg: DictConfig) -> None:
-    """Fill ``stage.init.ckpt`` of a stage that must start from a foundation (``stage.init.required``)."""
+def resolve_init(cfg: DictConfig, resume: str | None) -> None:
+    """Fill ``stage.init.ckpt`` of a stage that must start from a foundation (``stage.init.required``); a resumed
+    run keeps the one it started from (recorded in its checkpoint)."""
     init = cfg.stage.get("init")
-    if init is None or not init.get("required", False) or cfg.get("ckpt_path"):
+    if init is None or not init.get("required", False):
         return
-    overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
-    path = resolve_foundation(init.get("ckpt"), Path(cfg.paths.log_dir) / "train", str(cfg.data.name),
-                              OmegaConf.to_container(cfg.model, resolve=True), overrides, str(cfg.stage.name))
+    if resume:
+        hparams = torch.load(resume, map_location="cpu", weights_only=False).get("hyper_parameters", {})
+        path = (hparams.get("init") or {}).get("ckpt")
+    else:
+        overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+        path = str(resolve_foundation(init.get("ckpt"), Path(cfg.paths.log_dir) / "train", str(cfg.data.name),
+                                      OmegaConf.to_container(cfg.model, resolve=True), overrides,
+                                      str(cfg.stage.name)).resolve())
     with open_dict(cfg):
-        cfg.foundation_ckpt = cfg.stage.init.ckpt = str(path.resolve())
+        cfg.foundation_ckpt = cfg.stage.init.ckpt = path
 
 
 def resume_path(cfg: DictConfig) -> str | None:
@@ -87,10 +94,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     model_cfg = resolved_model_config(cfg)
     with open_dict(cfg):
         cfg.model.d_a = model_cfg["d_a"]
-    resolve_init(cfg)
+    resume = resume_path(cfg)
+    resolve_init(cfg, resume)
     datamodule = build_datamodule(cfg)
     stage = build_stage(cfg, model_cfg)
-    if cfg.train and not cfg.get("ckpt_path"):
+    if cfg.train and not resume:
         stage.load_init()
     loggers = _instantiate_all(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=_instantiate_all(cfg.get("callbacks")), logger=loggers)
@@ -102,7 +110,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     stage.run_config = resolved  # logged by every logger in the stage's setup, inside the training processes
     try:
         if cfg.train:
-            trainer.fit(stage, datamodule=datamodule, ckpt_path=resume_path(cfg))
+            trainer.fit(stage, datamodule=datamodule, ckpt_path=resume)
         if cfg.test:
             best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
             trainer.test(stage, datamodule=datamodule, ckpt_path=best or None)
