@@ -23,7 +23,7 @@ from arma.data.scene import Scene
 from arma.kinematics import ActionVocab, tokens_config
 from arma.labels.meta_action import META_ACTION_NAMES
 from arma.models.checkpoint import TrainedNetworks, load_trained
-from arma.preprocess.cache import cache_dir, cache_key, load_sample, sample_files
+from arma.preprocess.cache import load_sample, prepared_cache, sample_files
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn, ctra_step_fn
 from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import SOURCES, Injection, MetaPlan, build_plan, parse_injections
@@ -131,13 +131,7 @@ def split_cache(cfg: DictConfig, split: str) -> Path:
     splits = list(cfg.data.splits)
     if split not in splits:
         raise ValueError(f"scene={cfg.scene}: data={cfg.data.name} has no split {split!r} (splits: {splits})")
-    path = cache_dir(Path(cfg.paths.data_dir) / cfg.data.name / split, cfg)
-    if not path.is_dir():
-        raise FileNotFoundError(
-            f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess config "
-            f"(key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the same "
-            "paths.data_dir / tokens.* / labels.* / preprocess.* overrides")
-    return path
+    return prepared_cache(cfg, split)
 
 
 def find_sample(cache: Path, ref: str, scene: str) -> Path:

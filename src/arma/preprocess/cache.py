@@ -46,6 +46,18 @@ def cache_dir(split_dir: str | Path, cfg: DictConfig) -> Path:
     return Path(split_dir) / f"cache-{cache_key(cfg)}"
 
 
+def prepared_cache(cfg: DictConfig, split: str) -> Path:
+    """The cache folder of ``split`` of ``cfg.data`` for this config; a missing one fails with the command that
+    builds it."""
+    path = cache_dir(Path(cfg.paths.data_dir) / cfg.data.name / split, cfg)
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess config "
+            f"(key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the same "
+            "paths.data_dir / tokens.* / labels.* / preprocess.* overrides")
+    return path
+
+
 def check_config(cfg: DictConfig) -> None:
     """Build every typed config once so a bad key fails before any work."""
     _Pipeline.from_yaml(OmegaConf.to_yaml(cache_config(cfg)))

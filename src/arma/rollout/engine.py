@@ -72,6 +72,11 @@ class _Caches:
     meta: list[KVCache] | None
 
 
+def _free(buf: RolloutBuffers, frame: int) -> Tensor:
+    """[B*R, N] agents whose meta-action at ``frame`` is the model's own (PREDICTED and not injected there)."""
+    return (buf.source == MetaSource.PREDICTED) & (buf.forced[:, :, frame] < 0)
+
+
 @contextmanager
 def _eval_mode(modules: list[nn.Module]) -> Iterator[None]:
     """Modules in eval mode and no autograd inside; training flags restored after."""
@@ -171,13 +176,12 @@ class RolloutEngine:
         """Write sampled c_frame for PREDICTED agents into the meta buffer."""
         uniform = draw_uniform(tuple(logits.shape[:2]), generator, logits.device)
         sampled = sample_tokens(logits, self.cfg.sampling, uniform)  # [B*R, N]
-        free = (buf.source == MetaSource.PREDICTED) & (buf.forced[:, :, frame] < 0)
-        buf.meta[:, :, frame] = torch.where(free, sampled, buf.meta[:, :, frame])
+        buf.meta[:, :, frame] = torch.where(_free(buf, frame), sampled, buf.meta[:, :, frame])
 
     def _hold_meta(self, buf: RolloutBuffers, frame: int) -> None:
         """meta_horizon=interval: PREDICTED agents keep the meta-action sampled at the current frame."""
-        free = (buf.source == MetaSource.PREDICTED) & (buf.forced[:, :, frame] < 0)
-        buf.meta[:, :, frame] = torch.where(free, buf.meta[:, :, self.cfg.current_index], buf.meta[:, :, frame])
+        held = buf.meta[:, :, self.cfg.current_index]
+        buf.meta[:, :, frame] = torch.where(_free(buf, frame), held, buf.meta[:, :, frame])
 
     def _advance(self, buf: RolloutBuffers, frame: int, logits: Tensor, generator: torch.Generator | None) -> Tensor:
         """Sample tokens of ``frame``, integrate simulated agents into ``frame + 1``. Returns [B*R, N]."""

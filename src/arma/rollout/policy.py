@@ -11,6 +11,7 @@ from torch import Tensor
 from arma.models.batch import ModelBatch
 from arma.models.checkpoint import TrainedNetworks
 from arma.models.regression import SAMPLE_COMMAND
+from arma.rollout.buffers import simulated_agents
 from arma.rollout.engine import RolloutConfig, RolloutEngine, RolloutResult, StepFn
 from arma.rollout.meta_source import MetaSource
 from arma.rollout.plan import MetaPlan
@@ -54,7 +55,7 @@ class Policy:
         with torch.inference_mode():
             future, commands = model.sample(batch, given, rollouts, current, generator,
                                             temperature=cfg.sampling.temperature)  # [B, R, N, F, 4], [B, R, N]
-        simulated = batch.agent_mask & batch.agent_valid[:, :, current]  # [B, N]
+        simulated = simulated_agents(batch, current)  # [B, N]
         history = batch.agent_state[:, None, :, :current + 1].expand(-1, rollouts, -1, -1, -1)
         states = torch.cat((history, future.to(history.dtype)), dim=3)  # [B, R, N, T, 4]
         sim = simulated[:, None].expand(-1, rollouts, -1)  # [B, R, N]

@@ -9,7 +9,7 @@ import torch
 from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
-from arma.preprocess.cache import cache_dir, cache_key
+from arma.preprocess.cache import prepared_cache
 from arma.training.collate import collate_samples
 from arma.training.dataset import CacheDataset
 from arma.training.sampler import EpochShuffleSampler
@@ -19,19 +19,7 @@ SPLITS = ("train", "val", "test")
 
 def split_caches(cfg: DictConfig) -> dict[str, Path]:
     """Cache folder of each split for this config; a missing one fails with the command that builds it."""
-    root = Path(cfg.paths.data_dir) / cfg.data.name
-    out = {}
-    for split in SPLITS:
-        if split not in cfg.data.splits:
-            continue
-        path = cache_dir(root / split, cfg)
-        if not path.is_dir():
-            raise FileNotFoundError(
-                f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess "
-                f"config (key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the "
-                "same tokens.* / labels.* / preprocess.* overrides")
-        out[split] = path
-    return out
+    return {split: prepared_cache(cfg, split) for split in SPLITS if split in cfg.data.splits}
 
 
 class ArmaDataModule(L.LightningDataModule):

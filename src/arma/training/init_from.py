@@ -1,4 +1,4 @@
-"""Initialise a stage from another run's checkpoint (distinct from resuming), and freeze parameters by prefix."""
+"""Initialise a stage from another run's checkpoint (distinct from resuming), and freeze submodules by name."""
 
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ def check_hist_ma(ours: Mapping[str, Any], checkpoint: Mapping[str, Any], state:
     """A checkpoint with a meta-action predictor must have been trained with the same ``model.hist_ma``."""
     has_predictor = any(k.startswith("predictor.") for k in state)
     theirs = checkpoint.get("hyper_parameters", {}).get("model", {}).get("hist_ma")
-    if has_predictor and theirs is not None and bool(theirs) != bool(ours.get("hist_ma", True)):
-        raise ValueError(f"model.hist_ma={str(bool(ours.get('hist_ma', True))).lower()}, but {source} was trained "
+    mine = bool(ours.get("hist_ma", True))
+    if has_predictor and theirs is not None and bool(theirs) != mine:
+        raise ValueError(f"model.hist_ma={str(mine).lower()}, but {source} was trained "
                          f"with model.hist_ma={str(bool(theirs)).lower()}: set model.hist_ma to match")
 
 

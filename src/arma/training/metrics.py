@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torchmetrics.classification import MulticlassAccuracy, MulticlassF1Score
 
-from arma.labels.meta_action import MetaAction
+from arma.labels.meta_action import META_ACTION_NAMES
 
 
 def masked_cross_entropy(logits: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
@@ -45,7 +45,7 @@ class StepOutput:
 
 def meta_class_names(d_c: int) -> list[str]:
     """Metric names of the d_c meta-action classes (``left_lane_change``, ...)."""
-    return [MetaAction(c).name.lower() if c in MetaAction._value2member_map_ else f"class{c}" for c in range(d_c)]
+    return [META_ACTION_NAMES[c] if c < len(META_ACTION_NAMES) else f"class{c}" for c in range(d_c)]
 
 
 class StageMetrics(nn.Module):

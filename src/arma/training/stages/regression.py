@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from arma.metrics.displacement import min_ade
 from arma.models.regression import RegressionModel, RegressionOutput, future_targets
 from arma.training.collate import TrainBatch
 from arma.training.metrics import StepOutput
@@ -37,8 +38,7 @@ class RegressionStage(StageBase):
 def _min_ade(out: RegressionOutput, batch: TrainBatch) -> torch.Tensor:
     """Mean over agents with a valid future of the best mode's mean displacement (m)."""
     target, valid = future_targets(batch.log_state, batch.log_valid, batch.current_index, out.traj.shape[3])
-    dist = (out.traj[..., :2].detach() - target[:, :, None, :, :2]).norm(dim=-1)  # [B, N, K, F]
-    frames = valid.sum(-1)  # [B, N]
-    ade = (dist * valid[:, :, None]).sum(-1) / frames.clamp_min(1)[:, :, None]  # [B, N, K]
-    keep = (frames > 0) & batch.inputs.agent_mask & batch.log_valid[:, :, batch.current_index]
-    return ade.min(-1).values[keep].mean() if keep.any() else ade.new_zeros(())
+    modes = out.traj[..., :2].detach().movedim(2, 0).flatten(1, 2)  # [K, B*N, F, 2]
+    ade = min_ade(modes, target[..., :2].flatten(0, 1), valid.flatten(0, 1))  # [B*N], NaN without a valid frame
+    keep = ~ade.isnan() & (batch.inputs.agent_mask & batch.log_valid[:, :, batch.current_index]).flatten()
+    return ade[keep].mean() if keep.any() else ade.new_zeros(())
