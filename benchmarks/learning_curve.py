@@ -6,6 +6,10 @@ beside the trivial next-token predictors on the same val scenes (most frequent t
 token, the token of the last two frames' acceleration and yaw rate), then the closed-loop minADE of a few
 rollouts of the best checkpoint against a constant-velocity rollout, and draws the curve as a PNG.
 Run: `python benchmarks/learning_curve.py [override ...] [minutes] [--out curve.png]` after `make demo`.
+
+``--steps N --reference`` checks the fast path instead: it trains N optimizer steps with the given overrides and
+again with ``speed.compile=false`` (the eager reference), validating at the same steps, and prints both val CE
+curves and their relative difference at step N (goal: within 2 %).
 """
 
 from __future__ import annotations
@@ -41,12 +45,13 @@ from arma.utils.env import without_ddp_env  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def train(overrides: list[str], minutes: float, val_every: int, out: Path) -> None:
-    """One foundation run stopped by ``trainer.max_time``."""
+def train(overrides: list[str], minutes: float, val_every: int, out: Path, steps: int = -1) -> None:
+    """One foundation run stopped by ``trainer.max_time`` (or after ``steps`` optimizer steps)."""
     seconds = int(minutes * 60)
-    limit = f"00:{seconds // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+    limit = f"{seconds // 86400:02d}:{seconds % 86400 // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
     cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "stage=foundation", f"hydra.run.dir={out}",
-           f"+trainer.max_time={limit}", "trainer.max_epochs=100000", f"+trainer.val_check_interval={val_every}",
+           f"+trainer.max_time={limit}", f"+trainer.max_steps={steps}", "trainer.max_epochs=100000",
+           f"+trainer.val_check_interval={val_every}",
            "+trainer.check_val_every_n_epoch=null", "~callbacks.rich_progress_bar", "logger=csv"]
     proc = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(), capture_output=True, text=True)
     if proc.returncode != 0:
@@ -102,16 +107,40 @@ def plot(points: list[dict[str, float]], baselines: dict[str, float], out: Path,
     plt.close(fig)
 
 
+def same_steps(overrides: list[str], steps: int, val_every: int) -> None:
+    """Val CE after the same optimizer steps, fast path (the overrides) against the eager reference."""
+    curves = {}
+    for name, extra in (("fast", []), ("reference", ["speed.compile=false"])):
+        with tempfile.TemporaryDirectory(prefix="arma-curve-") as tmp:
+            train([*overrides, *extra], 24 * 60, val_every, Path(tmp) / "run", steps)
+            curves[name] = {q["step"]: q for q in curve(Path(tmp) / "run")}
+    print(f"{'step':>6} {'fast CE':>9} {'ref CE':>9} {'fast min':>9} {'ref min':>8}")
+    for step in sorted(curves["fast"]):
+        fast, ref = curves["fast"][step], curves["reference"].get(step)
+        if ref is not None:
+            print(f"{step:6d} {fast['ce']:9.4f} {ref['ce']:9.4f} {fast['minutes']:9.1f} {ref['minutes']:8.1f}")
+    last = max(set(curves["fast"]) & set(curves["reference"]))
+    gap = curves["fast"][last]["ce"] / curves["reference"][last]["ce"] - 1
+    print(f"val CE at step {last}: fast / reference - 1 = {100 * gap:+.2f} % (goal within 2 %)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("args", nargs="*", help="train.py overrides (key=value) and the budget in minutes")
     p.add_argument("--val-every", type=int, default=16, help="optimizer steps between validations")
     p.add_argument("--rollouts", type=int, default=4, help="rollouts per scene for minADE")
     p.add_argument("--rollout-scenes", type=int, default=8)
+    p.add_argument("--steps", type=int, default=None, help="stop after N optimizer steps (with --reference)")
+    p.add_argument("--reference", action="store_true", help="fast path vs speed.compile=false at the same steps")
     p.add_argument("--out", default=str(ROOT / "outputs" / "benchmarks" / "learning_curve.png"))
     args = p.parse_args()
     overrides = [a for a in args.args if "=" in a]
     minutes = float(next((a for a in args.args if "=" not in a), "20"))
+    if args.reference:
+        if args.steps is None:
+            raise SystemExit("--reference needs --steps N")
+        same_steps(overrides, args.steps, args.val_every)
+        return
     with tempfile.TemporaryDirectory(prefix="arma-curve-") as tmp:
         run = Path(tmp) / "run"
         train(overrides, minutes, args.val_every, run)

@@ -20,6 +20,7 @@ import time
 import torch
 
 from arma.models import FoundationModel, ModelBatch, ModelConfig
+from arma.models.fast import compiled_kernels
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.rollout import RolloutConfig, RolloutEngine
 from arma.rollout.euler import control_table, euler_step_fn
@@ -40,6 +41,7 @@ def parse() -> argparse.Namespace:
     p.add_argument("--probe-frames", type=int, nargs="+", default=[10, 50, 89],
                    help="step frames t whose full-recompute cost is measured (one step each)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--skip-full", action="store_true", help="only the cached engine: reference vs fast path")
     p.add_argument("--seed", type=int, default=0)
     return p.parse_args()
 
@@ -68,6 +70,21 @@ def interpolated_total(costs: dict[int, float], frames: range) -> float:
     return total
 
 
+def fast_path(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace, reference: float,
+              reference_tokens: torch.Tensor) -> None:
+    """The cached engine with the compiled kernels (speed.compile=true) against the reference run above."""
+    with compiled_kernels() as active:
+        if not active:
+            print("fast path: torch.compile unavailable here, skipped")
+            return
+        timed_rollout(model, batch, args, 2, full=False)  # compiles the inference graphs
+        fast, tokens = timed_rollout(model, batch, args, args.steps, full=False)
+    same = torch.equal(tokens, reference_tokens)
+    share = (tokens == reference_tokens).double().mean().item()
+    print(f"cached, compiled kernels {args.steps:3d} steps: {fast:8.2f} s ({1e3 * fast / args.steps:.0f} ms/step): "
+          f"{reference / fast:.2f}x the reference; sampled tokens equal: {same} ({100 * share:.2f} %)")
+
+
 def main() -> None:
     args = parse()
     torch.set_num_threads(args.threads)
@@ -86,6 +103,9 @@ def main() -> None:
     cached, cached_tokens = timed_rollout(model, batch, args, args.steps, full=False)
     print(f"cached          {args.steps:3d} steps: {cached:8.2f} s measured "
           f"({1e3 * cached / args.steps:.0f} ms/step)")
+    fast_path(model, batch, args, cached, cached_tokens)
+    if args.skip_full:
+        return
     full, tokens = timed_rollout(model, batch, args, args.full_steps, full=True)
     same = torch.equal(tokens, cached_tokens[..., :args.full_steps])
     print(f"full recompute  {args.full_steps:3d} steps: {full:8.2f} s measured (tokens equal to cached: {same})")

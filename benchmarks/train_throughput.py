@@ -1,63 +1,99 @@
-"""Training throughput (agent-frames/s) and peak memory, and DDP with 2 processes vs 1 on CPU.
+"""Training throughput (agent-frames/s): the reference path against each speed option and the CPU defaults, and
+DDP with 2 processes against 1, all measured side by side in one run.
 
-Runs `train.py` (foundation stage, default model sizes, data=sumo_tiny unless given) for a fixed number of
-batches without validation, once on one process and once with `trainer=ddp_cpu`, and prints agent-frames/s,
-peak resident memory and the 2-vs-1 ratio measured in this run (goal >= 1.6x).
-Run: `python benchmarks/train_throughput.py [override ...] [batches]` (e.g. `data=sumo loader.batch_size=2 2`)
-after `python prepare.py data=...`.
+Every configuration runs `train.py` (foundation stage, default model sizes) twice, for W and W + M batches without
+validation; the data order is seeded, so both runs train on the same first W batches and the difference is
+exactly batches W .. W + M: its rate excludes start-up, compilation and warm-up. The ladder adds one option at a
+time to the reference (eager kernels, dropout 0.1, plain shuffled batches = the defaults before the speed work):
+`speed.compile=true`, `model.dropout=0.0`, `loader.bucket_batches=16` (= today's defaults), and optionally
+`trainer.precision=bf16-mixed`. The DDP part compares, at the defaults, 2 processes × 1 thread with 1 process ×
+1 thread (scaling efficiency, goal >= 1.6x) and with 1 process × 2 threads.
+
+    .venv/bin/python benchmarks/train_throughput.py [--warmup 3] [--measure 6] [--bf16] [--no-ddp] [override ...]
+
+Default data: data=sumo (after `python prepare.py data=sumo`), loader.batch_size as configured (8).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import re
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from arma.utils.env import without_ddp_env
 
 ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = ["speed.compile=false", "model.dropout=0.1", "loader.bucket_batches=0"]
+LADDER = [("reference (eager, dropout 0.1, unbucketed)", REFERENCE),
+          ("+ speed.compile=true", ["speed.compile=true", "model.dropout=0.1", "loader.bucket_batches=0"]),
+          ("+ model.dropout=0.0", ["speed.compile=true", "model.dropout=0.0", "loader.bucket_batches=0"]),
+          ("+ loader.bucket_batches=16 (defaults)", [])]
+BF16 = ("+ trainer.precision=bf16-mixed", ["+trainer.precision=bf16-mixed"])
 
 
-def run(trainer: str, overrides: list[str], batches: int, out: Path, threads: int | None = None) -> dict:
+@dataclass(frozen=True)
+class Run:
+    agent_frames: float
+    seconds: float
+
+
+def train_run(overrides: list[str], batches: int, trainer: str, threads: int | None) -> Run:
+    """One train.py run of ``batches`` batches; agent-frames and training seconds summed / maxed over ranks."""
     env = without_ddp_env()
     if threads:
         env["OMP_NUM_THREADS"] = str(threads)
-    cmd = [sys.executable, "-c", "import resource, runpy, sys; sys.argv = sys.argv[1:]; "
-           "exec(\"try:\\n runpy.run_path(sys.argv[0], run_name='__main__')\\nexcept SystemExit:\\n pass\"); "
-           "print('PEAK_RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "
-           "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)",
-           str(ROOT / "train.py"), *overrides, f"trainer={trainer}", f"hydra.run.dir={out}", "trainer.max_epochs=1",
-           f"trainer.limit_train_batches={batches}", "trainer.limit_val_batches=0", "logger=csv",
-           "~callbacks.rich_progress_bar", "callbacks.model_checkpoint.monitor=null"]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SystemExit(proc.stderr[-4000:])
-    peak = re.search(r"PEAK_RSS_MB ([\d.]+) ([\d.]+)", proc.stdout)
-    ranks = sorted(out.glob("metrics.rank*.json")) or [out / "metrics.json"]
-    metrics = [json.loads(p.read_text()) for p in ranks]
-    frames = sum(m["fit"]["train/agent_frames"] for m in metrics)
-    seconds = max(m["train_seconds"] for m in metrics)
-    return {"agent_frames": frames, "seconds": seconds, "rate": frames / seconds,
-            "peak_rss_mb": max(float(peak.group(1)), float(peak.group(2))) if peak else float("nan")}
+    with tempfile.TemporaryDirectory(prefix="arma-train-bench-") as tmp:
+        cmd = [sys.executable, str(ROOT / "train.py"), *overrides, f"trainer={trainer}", f"hydra.run.dir={tmp}",
+               "trainer.max_epochs=1", f"trainer.limit_train_batches={batches}", "trainer.limit_val_batches=0",
+               "logger=csv", "~callbacks.rich_progress_bar", "callbacks.model_checkpoint.monitor=null"]
+        proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(proc.stderr[-4000:])
+        out = Path(tmp)
+        metrics = [json.loads(p.read_text()) for p in sorted(out.glob("metrics.rank*.json")) or [out / "metrics.json"]]
+    return Run(sum(m["fit"]["train/agent_frames"] for m in metrics), max(m["train_seconds"] for m in metrics))
+
+
+def marginal_rate(overrides: list[str], warmup: int, measure: int, trainer: str = "cpu",
+                  threads: int | None = None) -> float:
+    """Agent-frames/s of batches warmup .. warmup + measure (the difference of two runs)."""
+    short = train_run(overrides, warmup, trainer, threads)
+    long = train_run(overrides, warmup + measure, trainer, threads)
+    return (long.agent_frames - short.agent_frames) / (long.seconds - short.seconds)
+
+
+def parse() -> tuple[argparse.Namespace, list[str]]:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--warmup", type=int, default=3, help="batches before the measured ones (W)")
+    p.add_argument("--measure", type=int, default=6, help="measured batches (M)")
+    p.add_argument("--bf16", action="store_true", help="also measure trainer.precision=bf16-mixed on the defaults")
+    p.add_argument("--no-ddp", action="store_true", help="skip the DDP comparison")
+    args, overrides = p.parse_known_args()
+    return args, overrides or ["data=sumo"]
 
 
 def main() -> None:
-    overrides = [a for a in sys.argv[1:] if "=" in a] or ["data=sumo_tiny"]
-    batches = int(next((a for a in sys.argv[1:] if a.isdigit()), "6"))
-    results = {}
-    for name, trainer, threads in (("1 process, all cores", "cpu", None), ("1 process, 1 thread", "cpu", 1),
-                                   ("2 processes (DDP)", "ddp_cpu", None)):
-        with tempfile.TemporaryDirectory(prefix="arma-train-bench-") as tmp:
-            results[name] = r = run(trainer, overrides, batches, Path(tmp), threads)
-        print(f"{name:22s}: {r['agent_frames']:.0f} agent-frames in {r['seconds']:.1f} s = "
-              f"{r['rate']:.0f} agent-frames/s, peak RSS {r['peak_rss_mb']:.0f} MB")
-    ddp = results["2 processes (DDP)"]["rate"]
-    print(f"DDP 2 processes vs 1 process on all cores: {ddp / results['1 process, all cores']['rate']:.2f}x; "
-          f"vs 1 process on 1 thread: {ddp / results['1 process, 1 thread']['rate']:.2f}x "
-          f"(each process runs {batches} batches)")
+    args, base = parse()
+    print(f"data/overrides: {' '.join(base)}; batches {args.warmup} + {args.measure} measured, 1 process, 2 threads")
+    ladder = LADDER + ([BF16] if args.bf16 else [])
+    rates: dict[str, float] = {}
+    for name, extra in ladder:
+        rates[name] = marginal_rate([*base, *extra], args.warmup, args.measure)
+        print(f"{name:44s} {rates[name]:8.0f} agent-frames/s  {rates[name] / rates[LADDER[0][0]]:5.2f}x reference")
+    defaults = rates[LADDER[-1][0]]
+    print(f"CPU defaults vs reference: {defaults / rates[LADDER[0][0]]:.2f}x")
+    if args.no_ddp:
+        return
+    one_thread = marginal_rate(base, args.warmup, args.measure, threads=1)
+    ddp = marginal_rate(base, args.warmup, args.measure, trainer="ddp_cpu")
+    print(f"{'1 process x 1 thread':44s} {one_thread:8.0f} agent-frames/s")
+    print(f"{'2 processes x 1 thread (DDP)':44s} {ddp:8.0f} agent-frames/s")
+    print(f"DDP scaling: {ddp / one_thread:.2f}x vs 1 process x 1 thread (goal 1.6x), {ddp / defaults:.2f}x vs 1 "
+          f"process x 2 threads")
 
 
 if __name__ == "__main__":

@@ -31,4 +31,6 @@ sampling:
   temperature: 1.0         # 0 = greedy
   top_k: 0                 # 0 = all classes
   top_p: 1.0               # 1 = no nucleus cut
+speed:
+  compile: false           # true: compiled rotary kernels (pays ~20-40 s of compiling; worth it for long rollouts)
 device: cpu                # cpu, cuda, cuda:1, ...

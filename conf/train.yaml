@@ -27,9 +27,13 @@ foundation_ckpt: null
 train: true
 test: false
 
+speed:
+  compile: true          # compiled (fused) rotary kernels; false = the eager reference. Falls back with a warning
+
 loader:
   batch_size: 8          # scenes per batch and process (paper: 64 on 8 GPUs)
   num_workers: 0         # DataLoader worker processes
+  bucket_batches: 16     # batches sorted by agent count together (less padding); 0 = plain shuffled batches
   limit_scenes:          # N scenes of a split spread evenly over it (every network; null = all); CPU-sized
     train: 256
     val: 128

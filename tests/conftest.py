@@ -23,3 +23,13 @@ def sumo_tiny_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def sumo_tiny_val(sumo_tiny_root: Path) -> Path:
     return sumo_tiny_root / "sumo_tiny" / "val"
+
+
+@pytest.fixture(params=["reference", "compiled"])
+def kernels(request: pytest.FixtureRequest) -> object:
+    """Runs a test with the eager reference kernels and again with the compiled ones (``speed.compile``)."""
+    from arma.models.fast import compiled_kernels
+
+    with compiled_kernels(request.param == "compiled") as active:
+        assert active == (request.param == "compiled"), "torch.compile is unavailable on this machine"
+        yield request.param

@@ -25,7 +25,8 @@ from arma.models.rope import pair_geometry, pose_scores, rope_1d, rope_2d
 SIZES = RandomSceneSizes(scenes=2, agents=4, frames=8, polylines=5, points=4, attr_dim=2)
 NEIGHBORS = 4  # map_neighbors < SIZES.polylines: each agent-frame reads a strict subset of the map
 TINY = dict(d_model=16, num_heads=2, num_env_layers=2, num_time_layers=2, num_meta_layers=2, d_a=11,
-            map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0, max_frames=16, env_frame_chunk=3)
+            map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0, max_frames=16, env_frame_chunk=3,
+            agent_feature_frequencies=2)
 
 
 def tiny_cfg(**overrides: object) -> ModelConfig:
@@ -83,7 +84,7 @@ def test_logits_shapes(scene: tuple[ModelConfig, ModelBatch]) -> None:
 @pytest.mark.parametrize(("dtype", "atol"), [(torch.float64, 1e-12), (torch.float32, 5e-6)])
 @pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
-def test_se2_invariance(ratio: float, neighbors: int, dtype: torch.dtype, atol: float) -> None:
+def test_se2_invariance(ratio: float, neighbors: int, dtype: torch.dtype, atol: float, kernels: str) -> None:
     """Moving the whole scene leaves every logit unchanged: to 1e-12 in float64 (seen 6e-16; float32 poses
     give 1e-7), to 5e-6 in float32 (seen 4e-7; a 1e-5·x leak into the relative pose gives 2e-5)."""
     cfg = tiny_cfg(position_head_ratio=ratio, map_neighbors=neighbors)
@@ -114,7 +115,7 @@ def test_relative_pose_matters(scene: tuple[ModelConfig, ModelBatch]) -> None:
 
 @pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("t", [0, 3, 6])
-def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int) -> None:
+def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int, kernels: str) -> None:
     _, batch = scene
     cfg = tiny_cfg(map_neighbors=neighbors)
     meta = meta_labels(batch, cfg.d_c)

@@ -63,7 +63,7 @@ def schedule(batch: ModelBatch, agent: int, start: int, frames: int, action: int
 
 
 @pytest.mark.parametrize("source", list(MetaSource))
-def test_cached_matches_full_recompute(any_nets: tuple, batch: ModelBatch, source: MetaSource) -> None:
+def test_cached_matches_full_recompute(any_nets: tuple, batch: ModelBatch, source: MetaSource, kernels: str) -> None:
     cached = rollout(any_nets, batch, full=False, source=source)
     full = rollout(any_nets, batch, full=True, source=source)
     torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)

@@ -121,6 +121,31 @@ def test_ranks_read_disjoint_shares_that_cover_the_data() -> None:
     assert list(sampler) != full
 
 
+def test_bucketed_batches_hold_similar_sizes_and_resume_in_step() -> None:
+    from arma.training.sampler import Bucketing, EpochShuffleSampler
+
+    n, size, window = 37, 4, 3  # windows of 12 samples; 37 = 3 full windows + 1 sample (a short last batch)
+    sizes = torch.randperm(n, generator=torch.Generator().manual_seed(5)).tolist()  # all different
+    sampler = EpochShuffleSampler(range(n), seed=3, rank=0, world=1, bucketing=Bucketing(sizes, size, window))
+    order = list(sampler)
+    assert sorted(order) == list(range(n))  # every sample once
+    plain = list(EpochShuffleSampler(range(n), seed=3, rank=0, world=1))
+    for start in range(0, n, size * window):  # each window holds the same samples as the plain order's
+        assert sorted(order[start:start + size * window]) == sorted(plain[start:start + size * window])
+        ranked = sorted(order[start:start + size * window], key=lambda i: sizes[i])
+        batches = {tuple(sorted(order[i:i + size])) for i in range(start, min(start + size * window, n), size)}
+        assert batches == {tuple(sorted(ranked[i:i + size])) for i in range(0, len(ranked), size)}  # sorted cuts
+    assert len(order[36:]) == 1 and order[36] == plain[36]  # the short batch stays last
+    assert order != plain and list(sampler) == order  # reordered, deterministically
+    sampler.resume_at(0, 2 * size)
+    assert list(sampler) == order[2 * size:]  # a resume skips whole batches of the same order
+    sampler.set_epoch(1)
+    assert list(sampler) != order
+    shares = [list(EpochShuffleSampler(range(n), seed=3, rank=r, world=2, bucketing=Bucketing(sizes, size, window)))
+              for r in range(2)]
+    assert set(shares[0]) | set(shares[1]) == set(range(n)) and len(shares[0]) == len(shares[1])
+
+
 def test_wandb_logger_runs_offline(sumo_tiny_root: Path, tmp_path: Path) -> None:
     """The offline run file holds the metrics, the summary and the resolved config (read back without wandb)."""
     from arma.utils.wandb_offline import read_offline_run

@@ -6,6 +6,7 @@ defaults:
   - override /trainer: ddp_gpu
 model:
   map_neighbors: 0             # every map token, as the paper
+  dropout: 0.1
 loader:
   batch_size: 8
   num_workers: 8

@@ -11,5 +11,7 @@ model:
   dropout: 0.1
 loader:
   batch_size: 2
+speed:
+  compile: false               # compiling would take longer than the run
 trainer:
   max_epochs: 1

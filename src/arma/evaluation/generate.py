@@ -23,6 +23,7 @@ from arma.data.scene import Scene
 from arma.kinematics import ActionVocab, tokens_config
 from arma.labels.meta_action import META_ACTION_NAMES
 from arma.models.checkpoint import TrainedNetworks, load_trained
+from arma.models.fast import configure_speed
 from arma.preprocess.cache import load_sample, prepared_cache, sample_files
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn, ctra_step_fn
 from arma.rollout.buffers import simulated_agents
@@ -254,6 +255,7 @@ def _title(scenario_id: str, nets: TrainedNetworks, options: GenerateOptions) ->
 def run_generate(cfg: DictConfig) -> GenerateOutput:
     """Generate rollouts of ``cfg.scene`` with ``cfg.ckpt``; write rollouts.npz and rollouts.png to the run dir."""
     options = parse_options(cfg)
+    configure_speed(cfg.get("speed"))
     sample_path = find_sample(split_cache(cfg, options.split), options.scene, str(cfg.scene))
     sample = load_sample(sample_path)
     scene = load_scene(sample_path, str(sample["scenario_id"]), str(cfg.scene))

@@ -46,6 +46,7 @@ class ModelConfig:
     num_signal_states: int = len(SignalState)
     ffn_mult: int = 4  # FFN hidden width = ffn_mult * d_model
     dropout: float = 0.1
+    agent_feature_frequencies: int = 0  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
     rope_time_base: float = 100.0  # θ_i = base^(-2i/d) of the 1D time RoPE (frame⁻¹)
     dt: float = DT  # s, frame period (agent encoder's finite differences)
@@ -65,6 +66,8 @@ class ModelConfig:
         _require("map_attr_dim", self.map_attr_dim, self.map_attr_dim >= 0, "must be >= 0")
         _require("env_frame_chunk", self.env_frame_chunk, self.env_frame_chunk >= 0, "must be >= 0")
         _require("map_neighbors", self.map_neighbors, self.map_neighbors >= 0, "must be >= 0")
+        _require("agent_feature_frequencies", self.agent_feature_frequencies, self.agent_feature_frequencies >= 0,
+                 "must be >= 0")
         _require("kind", self.kind, self.kind in MODEL_KINDS, f"must be one of {list(MODEL_KINDS)}")
         _require("num_modes", self.num_modes, self.num_modes >= 1, "must be a positive integer")
         _require("future_frames", self.future_frames,

@@ -10,6 +10,8 @@ from arma.models.config import ModelConfig
 from arma.models.layers import mlp
 
 AGENT_FEATURES = ("speed", "length", "width", "height", "acceleration", "yaw_rate", "has_previous")
+# Typical magnitude of each feature (m/s, m, m, m, m/s², rad/s, 1): the Fourier features see feature / scale.
+FEATURE_SCALES = (10.0, 5.0, 5.0, 5.0, 6.0, 1.6, 1.0)
 VECTOR_FEATURES = 4  # a polyline segment: start (x, y), end (x, y) in the polyline's local frame
 
 
@@ -30,18 +32,30 @@ def agent_features(state: Tensor, size: Tensor, valid: Tensor, dt: float) -> Ten
                      dim=-1)
 
 
+def fourier_features(features: Tensor, frequencies: int) -> Tensor:
+    """features [..., C] -> [..., C + 2·C·frequencies]: each feature, then sin / cos of π·2^j·feature / scale."""
+    if frequencies == 0:
+        return features
+    scaled = features / features.new_tensor(FEATURE_SCALES)  # [..., C]
+    octaves = torch.pi * 2.0 ** torch.arange(frequencies, dtype=features.dtype, device=features.device)  # [J]
+    angle = (scaled[..., None] * octaves).flatten(-2)  # [..., C·J]
+    return torch.cat((features, angle.sin(), angle.cos()), dim=-1)
+
+
 class AgentEncoder(nn.Module):
-    """MLP over per-frame scalars plus an agent-type embedding -> agent tokens."""
+    """MLP over per-frame scalars (optionally with their Fourier features) plus an agent-type embedding."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = mlp(len(AGENT_FEATURES), cfg.d_model, cfg.d_model)
+        self.frequencies = cfg.agent_feature_frequencies
+        width = len(AGENT_FEATURES) * (1 + 2 * self.frequencies)
+        self.mlp = mlp(width, cfg.d_model, cfg.d_model)
         self.type_embed = nn.Embedding(cfg.num_agent_types, cfg.d_model)
         self.dt = cfg.dt
 
     def forward(self, state: Tensor, size: Tensor, agent_type: Tensor, valid: Tensor) -> Tensor:
         """state [B, N, F, 4], size [B, N, 3], agent_type [B, N], valid [B, N, F] -> [B, N, F, D]."""
-        features = agent_features(state, size, valid, self.dt)
+        features = fourier_features(agent_features(state, size, valid, self.dt), self.frequencies)
         return self.mlp(features) + self.type_embed(agent_type)[:, :, None, :]
 
 

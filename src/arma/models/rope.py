@@ -12,7 +12,9 @@ heading heads use the factorised directional RoPE, whose logits depend on θ_k �
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -81,10 +83,17 @@ def relative_pose(query_pose: Tensor, key_pose: Tensor) -> Tensor:
 class PairGeometry:
     """What the RoPE heads need about one query set and one key set; shared by every layer reading it."""
 
-    cos: Tensor | None  # [..., 1, Q, K, d] 2D RoPE of each key's position in each query's frame
-    sin: Tensor | None  # [..., 1, Q, K, d]
+    cos: Tensor | None  # [..., 1, Q, K, d/2] pair angles of each key's position in each query's frame
+    sin: Tensor | None  # [..., 1, Q, K, d/2]
     query_heading: Tensor  # [..., Q]
     key_heading: Tensor  # [..., K]
+
+
+def pair_rotation(query_pose: Tensor, key_pose: Tensor, head_dim: int, base: float) -> tuple[Tensor, Tensor]:
+    """cos, sin [..., 1, Q, K, d/2] of the 2D RoPE pair angles of every key's position in every query's frame."""
+    rel = relative_pose(query_pose, key_pose)[..., None, :, :, :AXES]  # [..., 1, Q, K, 2]
+    angle = position_angles(rel, head_dim, base)  # [..., 1, Q, K, d/2]
+    return angle.cos(), angle.sin()
 
 
 def pair_geometry(query_pose: Tensor, key_pose: Tensor, head_dim: int, base: float,
@@ -92,9 +101,29 @@ def pair_geometry(query_pose: Tensor, key_pose: Tensor, head_dim: int, base: flo
     """Geometry of queries at query_pose [..., Q, 3] reading keys at key_pose [..., K, 3]."""
     cos = sin = None
     if position_heads > 0:
-        rel = relative_pose(query_pose, key_pose)[..., None, :, :, :AXES]  # [..., 1, Q, K, 2]
-        cos, sin = rotation(position_angles(rel, head_dim, base))
+        cos, sin = KERNELS["pair_rotation"](query_pose, key_pose, head_dim, base)
     return PairGeometry(cos=cos, sin=sin, query_heading=query_pose[..., 2], key_heading=key_pose[..., 2])
+
+
+def rotary_pair_scores(q: Tensor, k: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
+    """Logits of q [..., H, Q, d] against keys k [..., H, K, d] each rotated by its own pair angles.
+
+    cos, sin [..., 1, Q, K, d/2] -> [..., H, Q, K]. Rotating key pair (k1, k2) by α and taking the dot
+    product with (q1, q2) gives (q1 k1 + q2 k2) cos α + (q2 k1 - q1 k2) sin α, so no rotated key tensor
+    is built; :mod:`arma.models.fast` compiles this function into one fused loop.
+    """
+    q1, q2 = (part[..., :, None, :] for part in q.chunk(HALVES, dim=-1))  # [..., H, Q, 1, d/2]
+    k1, k2 = (part[..., None, :, :] for part in k.chunk(HALVES, dim=-1))  # [..., H, 1, K, d/2]
+    return ((q1 * k1 + q2 * k2) * cos + (q2 * k1 - q1 * k2) * sin).sum(-1)
+
+
+def _pair_scores(q: Tensor, k: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
+    """:func:`rotary_pair_scores` (the active kernel) with the leading dims flattened into one, so that a compiled
+    kernel sees one rank. q [..., H, Q, d], k [..., H, K, d], cos / sin [..., 1, Q, K, d/2] -> [..., H, Q, K]."""
+    lead = q.shape[:-3]
+    flat = [x.expand(*lead, *x.shape[-n:]).reshape(-1, *x.shape[-n:])
+            for x, n in ((q, 3), (k, 3), (cos, 4), (sin, 4))]
+    return KERNELS["pair_scores"](*flat).view(*lead, *q.shape[-3:-1], k.shape[-2])
 
 
 def pose_scores(q: Tensor, k: Tensor, geometry: PairGeometry, position_heads: int) -> Tensor:
@@ -106,11 +135,16 @@ def pose_scores(q: Tensor, k: Tensor, geometry: PairGeometry, position_heads: in
     parts = []
     if position_heads > 0:
         assert geometry.cos is not None and geometry.sin is not None
-        k_pos = k[..., :position_heads, :, :]  # [..., Hp, K, d]
-        k_rel = rotate(k_pos[..., None, :, :], geometry.cos, geometry.sin)  # [..., Hp, Q, K, d]
-        parts.append((k_rel @ q[..., :position_heads, :, :, None]).squeeze(-1))  # [..., Hp, Q, K]
+        parts.append(_pair_scores(q[..., :position_heads, :, :], k[..., :position_heads, :, :],
+                                  geometry.cos, geometry.sin))  # [..., Hp, Q, K]
     if position_heads < q.shape[-3]:
         q_dir = rope_heading(q[..., position_heads:, :, :], geometry.query_heading[..., None, :])
         k_dir = rope_heading(k[..., position_heads:, :, :], geometry.key_heading[..., None, :])
         parts.append(q_dir @ k_dir.transpose(-1, -2))  # [..., Hh, Q, K]
     return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-3)
+
+
+# The implementations the model calls: these eager functions (the reference) unless arma.models.fast has swapped in
+# their compiled forms for this process.
+REFERENCE_KERNELS: dict[str, Callable[..., Any]] = {"pair_scores": rotary_pair_scores, "pair_rotation": pair_rotation}
+KERNELS: dict[str, Callable[..., Any]] = dict(REFERENCE_KERNELS)

@@ -136,6 +136,12 @@ def load_sample(path: str | Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
+def sample_agents(path: str | Path) -> int:
+    """Agents (N) of one cached sample, reading only its ``agent_type`` member."""
+    with np.load(path, allow_pickle=False) as z:
+        return int(z["agent_type"].shape[0])
+
+
 def iter_samples(cache: str | Path) -> Iterator[dict[str, np.ndarray]]:
     for path in sample_files(cache):
         yield load_sample(path)

@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader
 from arma.preprocess.cache import prepared_cache
 from arma.training.collate import collate_samples
 from arma.training.dataset import CacheDataset
-from arma.training.sampler import EpochShuffleSampler
+from arma.training.sampler import Bucketing, EpochShuffleSampler
 
 SPLITS = ("train", "val", "test")
 
@@ -26,10 +26,13 @@ class ArmaDataModule(L.LightningDataModule):
     """Padded batches of cached samples; shuffling is seeded, so CPU runs repeat exactly."""
 
     def __init__(self, caches: dict[str, Path], batch_size: int, num_workers: int, seed: int,
-                 limit_scenes: dict[str, int | None] | None = None):
+                 limit_scenes: dict[str, int | None] | None = None, bucket_batches: int = 0):
         super().__init__()
+        if isinstance(bucket_batches, bool) or not isinstance(bucket_batches, int) or bucket_batches < 0:
+            raise ValueError(f"loader.bucket_batches={bucket_batches!r}: must be an integer >= 0 (0 = off)")
         self.caches = caches
         self.batch_size = batch_size
+        self.bucket_batches = bucket_batches
         self.num_workers = num_workers
         self.seed = seed
         self.limit_scenes = limit_scenes or {}
@@ -45,8 +48,12 @@ class ArmaDataModule(L.LightningDataModule):
         if split not in self.datasets:
             raise KeyError(f"data.splits has no {split!r} split")
         data = self.datasets[split]
+        bucketing = None
+        if self.bucket_batches > 0:
+            bucketing = Bucketing(data.agent_counts(), self.batch_size, self.bucket_batches)
+        sampler = EpochShuffleSampler(data, self.seed, shuffle, bucketing=bucketing)
         return DataLoader(
-            data, batch_size=self.batch_size, sampler=EpochShuffleSampler(data, self.seed, shuffle=shuffle),
+            data, batch_size=self.batch_size, sampler=sampler,
             num_workers=self.num_workers, collate_fn=collate_samples, persistent_workers=self.num_workers > 0,
             generator=torch.Generator().manual_seed(self.seed))  # its own: iter() must not draw from the global RNG
 

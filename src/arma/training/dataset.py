@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from torch.utils.data import Dataset
 
-from arma.preprocess.cache import load_sample, sample_files
+from arma.preprocess.cache import load_sample, sample_agents, sample_files
 
 
 def spread(count: int, limit: int | None) -> list[int]:
@@ -27,9 +27,16 @@ class CacheDataset(Dataset):
         self.files = [files[i] for i in spread(len(files), limit)]
         if not self.files:
             raise FileNotFoundError(f"{self.cache}: cache has no samples")
+        self._agents: list[int] | None = None
 
     def __len__(self) -> int:
         return len(self.files)
+
+    def agent_counts(self) -> list[int]:
+        """Agents per sample, in index order (read once; the bucketing sampler's sizes)."""
+        if self._agents is None:
+            self._agents = [sample_agents(f) for f in self.files]
+        return self._agents
 
     def __getitem__(self, index: int) -> dict[str, np.ndarray]:
         return load_sample(self.files[index])

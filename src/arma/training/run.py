@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from arma.kinematics import ActionVocab, tokens_config
 from arma.models.config import model_config
+from arma.models.fast import checked_precision, configure_speed
 from arma.training.callbacks import read_metrics
 from arma.training.datamodule import ArmaDataModule, split_caches
 from arma.training.foundation_runs import resolve_foundation
@@ -37,7 +38,7 @@ def resolved_model_config(cfg: DictConfig) -> dict[str, Any]:
 def build_datamodule(cfg: DictConfig) -> ArmaDataModule:
     loader = cfg.loader
     return ArmaDataModule(split_caches(cfg), int(loader.batch_size), int(loader.num_workers), int(cfg.seed),
-                          dict(loader.limit_scenes))
+                          dict(loader.limit_scenes), loader.get("bucket_batches", 0))
 
 
 def build_stage(cfg: DictConfig, model_cfg: dict[str, Any]) -> StageBase:
@@ -91,6 +92,10 @@ def _instantiate_all(group: DictConfig | None) -> list[Any]:
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and optionally test) the configured stage; returns the run's metrics.json content."""
     L.seed_everything(int(cfg.seed), workers=True)
+    configure_speed(cfg.get("speed"))
+    if "precision" in cfg.trainer:
+        with open_dict(cfg):
+            cfg.trainer.precision = checked_precision(cfg.trainer.precision, str(cfg.trainer.get("accelerator")))
     model_cfg = resolved_model_config(cfg)
     with open_dict(cfg):
         cfg.model.d_a = model_cfg["d_a"]

@@ -1,0 +1,105 @@
+"""The fast path (``speed.compile``): compiled rotary kernels agree with the eager reference, and fall back to it."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import torch
+from test_model import SIZES, all_outputs, meta_labels, models, tiny_cfg
+
+from arma.models import FoundationModel, rope
+from arma.models.fast import SpeedConfigError, compiled_kernels, configure_speed, use_compiled_kernels
+from arma.models.random_batch import random_batch
+from arma.models.rope import rotary_pair_scores, rotate, rotation
+
+COMPILED_ATOL = 2e-5  # float32 logits, compiled vs eager (seen ~1e-6: the fused loop sums in another order)
+
+
+def test_pair_scores_equal_the_rotated_key_dot_product() -> None:
+    """(q1 k1 + q2 k2) cos α + (q2 k1 - q1 k2) sin α is q · rot(α) k, pair by pair."""
+    g = torch.Generator().manual_seed(0)
+    q, k = torch.randn(3, 2, 4, 8, generator=g, dtype=torch.float64), torch.randn(3, 2, 5, 8, generator=g,
+                                                                                     dtype=torch.float64)
+    angle = torch.randn(3, 1, 4, 5, 4, generator=g, dtype=torch.float64) * 3
+    rotated = rotate(k[..., None, :, :], *rotation(angle))  # [3, 2, 4, 5, 8]
+    explicit = (rotated * q[..., :, None, :]).sum(-1)
+    torch.testing.assert_close(rotary_pair_scores(q, k, angle.cos(), angle.sin()), explicit, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("neighbors", [0, 4])
+def test_compiled_logits_and_gradients_match_the_reference(neighbors: int) -> None:
+    cfg = tiny_cfg(map_neighbors=neighbors)
+    batch = random_batch(SIZES, seed=3)
+    torch.manual_seed(0)
+    model = FoundationModel(cfg)
+
+    def logits_and_grads() -> tuple[torch.Tensor, list[torch.Tensor]]:
+        model.zero_grad()
+        logits = model(batch)
+        logits[batch.agent_keys()].square().mean().backward()
+        return logits.detach(), [p.grad.clone() for p in model.parameters() if p.grad is not None]
+
+    ref, ref_grads = logits_and_grads()
+    with compiled_kernels() as active:
+        assert active and rope.KERNELS["pair_scores"] is not rotary_pair_scores
+        fast, fast_grads = logits_and_grads()
+    assert rope.KERNELS["pair_scores"] is rotary_pair_scores  # restored
+    keys = batch.agent_keys()
+    torch.testing.assert_close(fast[keys], ref[keys], atol=COMPILED_ATOL, rtol=0)
+    assert len(fast_grads) == len(ref_grads)
+    for a, b in zip(fast_grads, ref_grads, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-3)
+
+
+def test_compiled_outputs_of_every_module_match_float64() -> None:
+    """Foundation, injected and meta-action logits through the compiled kernels, float64 (to 1e-10)."""
+    cfg = tiny_cfg(map_neighbors=4)
+    batch = random_batch(SIZES, seed=3).cast(torch.float64)
+    nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
+    ref = all_outputs(*nets, batch, meta)
+    with compiled_kernels():
+        fast = all_outputs(*nets, batch, meta)
+    keys = batch.agent_keys()
+    for name in ref:
+        torch.testing.assert_close(fast[name][keys], ref[name][keys], atol=1e-10, rtol=0, msg=name)
+
+
+def test_a_machine_that_cannot_compile_runs_the_reference_with_one_warning(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch._inductor.config as inductor
+
+    monkeypatch.setattr(inductor.cpp, "cxx", ("arma-no-such-compiler",))
+    monkeypatch.setattr(inductor, "fx_graph_cache", False)
+    torch._dynamo.reset()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with compiled_kernels() as active:
+                assert not active
+                assert rope.KERNELS["pair_scores"] is rotary_pair_scores
+        messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+        assert len(messages) == 1 and "speed.compile" in messages[0] and "reference" in messages[0]
+    finally:
+        torch._dynamo.reset()
+
+
+def test_speed_config_errors_name_the_key() -> None:
+    with pytest.raises(SpeedConfigError, match=r"^speed\.compile='yes'"):
+        configure_speed({"compile": "yes"})
+    with pytest.raises(SpeedConfigError, match=r"^speed\.fused: unknown key"):
+        configure_speed({"fused": True})
+    assert not use_compiled_kernels(False) and rope.KERNELS["pair_scores"] is rotary_pair_scores
+
+
+def test_bf16_on_a_cpu_without_it_runs_fp32_with_one_warning(monkeypatch: pytest.MonkeyPatch) -> None:
+    from arma.models import fast
+
+    monkeypatch.setattr(fast, "cpu_has_bf16", lambda: False)
+    with pytest.warns(RuntimeWarning, match=r"trainer\.precision=bf16-mixed: this CPU has no native bf16"):
+        assert fast.checked_precision("bf16-mixed", "cpu") == "32-true"
+    assert fast.checked_precision("bf16-mixed", "gpu") == "bf16-mixed"  # GPUs decide for themselves
+    monkeypatch.setattr(fast, "cpu_has_bf16", lambda: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert fast.checked_precision("bf16-mixed", "cpu") == "bf16-mixed"
+        assert fast.checked_precision("32-true", "cpu") == "32-true"
