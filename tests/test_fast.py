@@ -65,22 +65,32 @@ def test_compiled_outputs_of_every_module_match_float64() -> None:
         torch.testing.assert_close(fast[name][keys], ref[name][keys], atol=1e-10, rtol=0, msg=name)
 
 
-def test_a_machine_that_cannot_compile_runs_the_reference_with_one_warning(monkeypatch: pytest.MonkeyPatch) -> None:
-    import torch._inductor.config as inductor
+def _no_compiler(fn: object) -> object:
+    def compiled(*args: object) -> object:
+        raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")  # what inductor raises then
 
-    monkeypatch.setattr(inductor.cpp, "cxx", ("arma-no-such-compiler",))
-    monkeypatch.setattr(inductor, "fx_graph_cache", False)
-    torch._dynamo.reset()
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            with compiled_kernels() as active:
-                assert not active
-                assert rope.KERNELS["pair_scores"] is rotary_pair_scores
-        messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
-        assert len(messages) == 1 and "speed.compile" in messages[0] and "reference" in messages[0]
-    finally:
-        torch._dynamo.reset()
+    return compiled
+
+
+def _off_by_a_percent(fn: object) -> object:
+    return lambda *args: fn(*args) * 1.01  # type: ignore[operator]
+
+
+@pytest.mark.parametrize(("compiler", "why"), [(_no_compiler, "InvalidCxxCompiler"),
+                                               (_off_by_a_percent, "differs from the reference")])
+def test_a_machine_that_cannot_compile_runs_the_reference_with_one_warning(monkeypatch: pytest.MonkeyPatch,
+                                                                          compiler: object, why: str) -> None:
+    """(Patching inductor's compiler path instead would poison its cached compiler check for the session.)"""
+    from arma.models import fast
+
+    monkeypatch.setattr(fast, "_compiled", compiler)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with compiled_kernels() as active:
+            assert not active
+            assert rope.KERNELS["pair_scores"] is rotary_pair_scores
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert len(messages) == 1 and "speed.compile" in messages[0] and why in messages[0]
 
 
 def test_speed_config_errors_name_the_key() -> None:

@@ -7,6 +7,7 @@ defaults:
 model:
   map_neighbors: 0             # every map token, as the paper
   dropout: 0.1
+  agent_feature_frequencies: 0  # the raw agent features
 loader:
   batch_size: 8
   num_workers: 8

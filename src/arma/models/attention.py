@@ -59,9 +59,7 @@ class PoseAttentionBlock(nn.Module):
         else:
             kv_in = self.norm_kv(context)
         q, k, v = self.proj.qkv(q_in, kv_in)  # [..., H, Q | K, d]
-        logits = pose_scores(q, k, geometry, self.position_heads) / math.sqrt(q.shape[-1])  # [..., H, Q, K]
-        weights = self.drop(masked_softmax(logits, key_mask[..., None, None, :]))
-        return self.ffn(x + self.drop(self.proj.merge(weights @ v)))
+        return self.ffn(x + self._attend(q, k, v, geometry, key_mask))
 
     def key_values(self, context: Tensor) -> Tensor:
         """Cross-attention keys and values of context [..., K, D], concatenated -> [..., K, 2D]."""
@@ -70,16 +68,25 @@ class PoseAttentionBlock(nn.Module):
         kv_in = self.norm_kv(context)
         return torch.cat((self.proj.k(kv_in), self.proj.v(kv_in)), dim=-1)
 
+    def forward_kv(self, x: Tensor, geometry: PairGeometry, key_mask: Tensor, key_values: Tensor) -> Tensor:
+        """:meth:`forward` with the context's keys and values given: key_values [..., K, 2D] (rows of
+        :meth:`key_values`), key_mask [..., K]. x [..., Q, D] -> [..., Q, D]."""
+        k, v = (self.proj.split(part) for part in key_values.chunk(2, dim=-1))  # [..., H, K, d]
+        q = self.proj.split(self.proj.q(self.norm_q(x)))  # [..., H, Q, d]
+        return self.ffn(x + self._attend(q, k, v, geometry, key_mask))
+
     def forward_gathered(self, x: Tensor, geometry: PairGeometry, key_mask: Tensor, key_values: Tensor) -> Tensor:
         """Cross-attention where every query reads its own k keys: x [..., Q, D], key_values [..., Q, k, 2D]
         (rows of :meth:`key_values`), key_mask [..., Q, k] bool; ``geometry`` is of queries [..., Q, 1, 3]
         reading their keys [..., Q, k, 3], so the pairwise work is Q × k. Returns [..., Q, D].
         """
-        k, v = (self.proj.split(part) for part in key_values.chunk(2, dim=-1))  # [..., Q, H, k, d]
-        q = self.proj.split(self.proj.q(self.norm_q(x))[..., None, :])  # [..., Q, H, 1, d]
-        logits = pose_scores(q, k, geometry, self.position_heads) / math.sqrt(q.shape[-1])  # [..., Q, H, 1, k]
+        return self.forward_kv(x[..., None, :], geometry, key_mask, key_values).squeeze(-2)
+
+    def _attend(self, q: Tensor, k: Tensor, v: Tensor, geometry: PairGeometry, key_mask: Tensor) -> Tensor:
+        """Attention output through the output projection. q [..., H, Q, d], k / v [..., H, K, d] -> [..., Q, D]."""
+        logits = pose_scores(q, k, geometry, self.position_heads) / math.sqrt(q.shape[-1])  # [..., H, Q, K]
         weights = self.drop(masked_softmax(logits, key_mask[..., None, None, :]))
-        return self.ffn(x + self.drop(self.proj.merge(weights @ v).squeeze(-2)))
+        return self.drop(self.proj.merge(weights @ v))
 
 
 class CausalTimeBlock(nn.Module):

@@ -94,7 +94,7 @@ def use_compiled_kernels(enabled: bool) -> bool:
     try:
         _probe(kernels)
     except Exception as exc:  # noqa: BLE001 - any compiler failure means: run the reference
-        warnings.warn(f"{KEY_PREFIX}.compile=true: torch.compile is unavailable on this machine "
+        warnings.warn(f"{KEY_PREFIX}.compile=true: torch.compile failed or disagreed with the reference here "
                       f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
                       "running the eager reference kernels instead", RuntimeWarning, stacklevel=2)
         return False

@@ -16,20 +16,18 @@ from arma.models.rope import PairGeometry, pair_geometry
 class MapContext:
     """Frame-independent map side of the fusion, computed once per scene."""
 
-    layers: list[Tensor]  # L_env × [B, K, D]: tokens after each layer's map↔map attention
     pose: Tensor  # [B, K, 3]
     mask: Tensor  # [B, K] bool
-    # model.map_neighbors > 0 only: L_env × [B, K, S, 2D] agent→map keys | values of every map token under
-    # every signal state, so a frame gathers its k rows per agent instead of projecting all K tokens
-    signal_kv: list[Tensor] | None = None
+    # L_env × [B, K, S, 2D]: agent→map keys | values of every map token (after that layer's map↔map attention)
+    # under every signal state, so a frame gathers its rows (its k nearest per agent with model.map_neighbors)
+    # instead of projecting the tokens again
+    signal_kv: list[Tensor]
 
     def repeat_scenes(self, repeats: int) -> MapContext:
         """Each scene repeated ``repeats`` times in a row along B."""
-        return MapContext(layers=[x.repeat_interleave(repeats, dim=0) for x in self.layers],
-                          pose=self.pose.repeat_interleave(repeats, dim=0),
+        return MapContext(pose=self.pose.repeat_interleave(repeats, dim=0),
                           mask=self.mask.repeat_interleave(repeats, dim=0),
-                          signal_kv=None if self.signal_kv is None else
-                          [x.repeat_interleave(repeats, dim=0) for x in self.signal_kv])
+                          signal_kv=[x.repeat_interleave(repeats, dim=0) for x in self.signal_kv])
 
 
 class FusionLayer(nn.Module):
@@ -59,16 +57,13 @@ class EnvironmentFusion(nn.Module):
 
     def encode_map(self, tokens: Tensor, pose: Tensor, mask: Tensor) -> MapContext:
         """Map↔map attention of every layer. tokens [B, K, D], pose [B, K, 3], mask [B, K]."""
-        layers = []
         geometry = self.geometry(pose, pose)
+        signal_kv = []
         for layer in self.layers:
             tokens = layer.map_self(tokens, geometry, mask)
-            layers.append(tokens)
-        signal_kv = None
-        if self.cfg.map_neighbors > 0:  # token + signal embedding, as the frames see them, for every state
-            signal_kv = [layer.agent_map.key_values(x[:, :, None] + layer.signal_embed.weight)
-                         for layer, x in zip(self.layers, layers, strict=True)]
-        return MapContext(layers=layers, pose=pose, mask=mask, signal_kv=signal_kv)
+            # token + signal embedding, as the frames see them, under every state: a frame gathers its rows
+            signal_kv.append(layer.agent_map.key_values(tokens[:, :, None] + layer.signal_embed.weight))
+        return MapContext(pose=pose, mask=mask, signal_kv=signal_kv)
 
     def forward(self, agents: Tensor, pose: Tensor, keys: Tensor, signal: Tensor, ctx: MapContext) -> Tensor:
         """agents [B, N, F, D] at pose [B, N, F, 3], keys [B, N, F] bool, signal [B, F, K] -> [B, N, F, D]."""
@@ -90,10 +85,13 @@ class EnvironmentFusion(nn.Module):
         map_pose = ctx.pose[:, None].expand(batch, frames, *ctx.pose.shape[1:]).flatten(0, 1)  # [B*F, K, 3]
         map_keys = ctx.mask[:, None].expand(batch, frames, ctx.mask.shape[1]).flatten(0, 1)  # [B*F, K]
         agents_to_map = self.geometry(agent_pose, map_pose)
-        for layer, map_tokens in zip(self.layers, ctx.layers, strict=True):
+        tokens, states = ctx.signal_kv[0].shape[1:3]
+        scene = torch.arange(batch, device=h.device)[:, None, None]  # [B, 1, 1]
+        rows = ((scene * tokens + torch.arange(tokens, device=h.device)) * states + signal).flatten()  # [B*F*K]
+        for layer, table in zip(self.layers, ctx.signal_kv, strict=True):
             h = layer.agent_self(h, among_agents, agent_keys)
-            context = (map_tokens[:, None] + layer.signal_embed(signal)).flatten(0, 1)  # [B*F, K, D]
-            h = layer.agent_map(h, agents_to_map, map_keys, context)
+            key_values = table.flatten(0, 2).index_select(0, rows).view(batch * frames, tokens, -1)  # [B*F, K, 2D]
+            h = layer.agent_map.forward_kv(h, agents_to_map, map_keys, key_values)
         return h.unflatten(0, (batch, frames)).transpose(1, 2)
 
     def _fuse_nearest(self, h: Tensor, agent_pose: Tensor, agent_keys: Tensor, among_agents: PairGeometry,
@@ -102,7 +100,6 @@ class EnvironmentFusion(nn.Module):
 
         h [B*F, N, D], agent_pose [B*F, N, 3], agent_keys [B*F, N], signal [B, F, K] -> [B, N, F, D].
         """
-        assert ctx.signal_kv is not None, "MapContext built without model.map_neighbors"
         batch, frames, tokens = signal.shape
         states = ctx.signal_kv[0].shape[2]
         scene = torch.arange(batch, device=h.device).repeat_interleave(frames)  # [B*F]
