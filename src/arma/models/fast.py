@@ -71,7 +71,8 @@ def _probe(kernels: Mapping[str, Callable[..., Any]]) -> None:
         x = args[0].clone().requires_grad_()
         ref_x = args[0].clone().requires_grad_()
         out, ref = kernels[name](x, *args[1:]), rope.REFERENCE_KERNELS[name](ref_x, *args[1:])
-        out, ref = torch.stack(tuple(out)), torch.stack(tuple(ref))  # a tensor, or a tuple of tensors
+        if isinstance(ref, tuple):  # pair_rotation: (cos, sin)
+            out, ref = torch.stack(out), torch.stack(ref)
         out.square().sum().backward()
         ref.square().sum().backward()
         out, ref = out.detach(), ref.detach()

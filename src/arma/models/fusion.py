@@ -23,6 +23,17 @@ class MapContext:
     # instead of projecting the tokens again
     signal_kv: list[Tensor]
 
+    def table_rows(self, scene: Tensor, token: Tensor, state: Tensor) -> Tensor:
+        """Rows of the flattened ``signal_kv`` tables for map token ``token`` of scene ``scene`` under signal state
+        ``state`` (long tensors broadcastable to one shape) -> that shape."""
+        tokens, states = self.signal_kv[0].shape[1:3]
+        return (scene * tokens + token) * states + state
+
+    def key_values(self, layer: int, rows: Tensor) -> Tensor:
+        """Keys | values of layer ``layer`` at ``rows`` (from :meth:`table_rows`) -> [*rows.shape, 2D]."""
+        table = self.signal_kv[layer]
+        return table.flatten(0, 2).index_select(0, rows.flatten()).view(*rows.shape, table.shape[-1])
+
     def repeat_scenes(self, repeats: int) -> MapContext:
         """Each scene repeated ``repeats`` times in a row along B."""
         return MapContext(pose=self.pose.repeat_interleave(repeats, dim=0),
@@ -85,13 +96,12 @@ class EnvironmentFusion(nn.Module):
         map_pose = ctx.pose[:, None].expand(batch, frames, *ctx.pose.shape[1:]).flatten(0, 1)  # [B*F, K, 3]
         map_keys = ctx.mask[:, None].expand(batch, frames, ctx.mask.shape[1]).flatten(0, 1)  # [B*F, K]
         agents_to_map = self.geometry(agent_pose, map_pose)
-        tokens, states = ctx.signal_kv[0].shape[1:3]
         scene = torch.arange(batch, device=h.device)[:, None, None]  # [B, 1, 1]
-        rows = ((scene * tokens + torch.arange(tokens, device=h.device)) * states + signal).flatten()  # [B*F*K]
-        for layer, table in zip(self.layers, ctx.signal_kv, strict=True):
+        token = torch.arange(signal.shape[-1], device=h.device)  # [K]
+        rows = ctx.table_rows(scene, token, signal).flatten(0, 1)  # [B*F, K]
+        for i, layer in enumerate(self.layers):
             h = layer.agent_self(h, among_agents, agent_keys)
-            key_values = table.flatten(0, 2).index_select(0, rows).view(batch * frames, tokens, -1)  # [B*F, K, 2D]
-            h = layer.agent_map.forward_kv(h, agents_to_map, map_keys, key_values)
+            h = layer.agent_map.forward_kv(h, agents_to_map, map_keys, ctx.key_values(i, rows))  # keys [B*F, K, 2D]
         return h.unflatten(0, (batch, frames)).transpose(1, 2)
 
     def _fuse_nearest(self, h: Tensor, agent_pose: Tensor, agent_keys: Tensor, among_agents: PairGeometry,
@@ -100,18 +110,16 @@ class EnvironmentFusion(nn.Module):
 
         h [B*F, N, D], agent_pose [B*F, N, 3], agent_keys [B*F, N], signal [B, F, K] -> [B, N, F, D].
         """
-        batch, frames, tokens = signal.shape
-        states = ctx.signal_kv[0].shape[2]
+        batch, frames, _ = signal.shape
         scene = torch.arange(batch, device=h.device).repeat_interleave(frames)  # [B*F]
         map_pose = ctx.pose[scene]  # [B*F, K, 3]
         index, near_keys = nearest_map_tokens(agent_pose, map_pose, ctx.mask[scene], self.cfg.map_neighbors)
         agents_to_map = self.geometry(agent_pose[..., None, :], gather_rows(map_pose, index))  # [B*F, N, 1 | k]
         state = signal.flatten(0, 1).gather(1, index.flatten(1)).view_as(index)  # [B*F, N, k] its signal
-        rows = ((scene[:, None, None] * tokens + index) * states + state).flatten()  # into [B * K * S]
-        for layer, table in zip(self.layers, ctx.signal_kv, strict=True):
+        rows = ctx.table_rows(scene[:, None, None], index, state)  # [B*F, N, k]
+        for i, layer in enumerate(self.layers):
             h = layer.agent_self(h, among_agents, agent_keys)
-            key_values = table.flatten(0, 2).index_select(0, rows).view(*index.shape, -1)  # [B*F, N, k, 2D]
-            h = layer.agent_map.forward_gathered(h, agents_to_map, near_keys, key_values)
+            h = layer.agent_map.forward_gathered(h, agents_to_map, near_keys, ctx.key_values(i, rows))  # [.., k, 2D]
         return h.unflatten(0, (batch, frames)).transpose(1, 2)
 
 
