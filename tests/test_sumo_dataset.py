@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import xml.etree.ElementTree as ET
@@ -18,14 +19,17 @@ from helpers import run_script
 from omegaconf import DictConfig, OmegaConf
 
 from arma.data import AgentType, MapType, iter_scenes, scene_files
-from arma.data.codes import is_lane, is_road_edge
+from arma.data.codes import SignalState, is_lane, is_road_edge
+from arma.data.report import ego_future
 from arma.data.sanity import track_sanity
-from arma.data.scene import CURRENT_INDEX, DT, HEADING, LENGTH, NUM_STEPS, VX, VY, Scene, X, Y
+from arma.data.scene import CURRENT_INDEX, DT, HEADING, LENGTH, NUM_STEPS, VX, VY, IdLists, Scene, X, Y
 from arma.data.split import SUCCESS, done_shards, read_shard_summary
 from arma.data.sumo import prepare as sumo_prepare
-from arma.data.sumo.convert import MANEUVERS, SceneBuilder
-from arma.data.sumo.demand import PEDESTRIAN_TYPE
+from arma.data.sumo.convert import FUTURE_SHARE, MANEUVERS, STATIONARY_PATH_M, SceneBuilder, WindowConfig
+from arma.data.sumo.demand import PEDESTRIAN_TYPE, VehicleType
+from arma.data.sumo.map_build import CONN_DIR_CODES, NetMap, resample
 from arma.data.sumo.prepare import NetworkSpec, ShardJob
+from arma.data.sumo.simulate import SimLog
 
 pytestmark = pytest.mark.slow
 SPLITS = ("train", "val", "test")
@@ -66,6 +70,7 @@ class ShardRun:
     fcd: dict[str, np.ndarray]  # SUMO's raw FCD rows: id, type, frame, x, y (front bumper), angle, centre [R, 2]
     window: DictConfig
     scenes: list[Scene]
+    split_dir: Path  # where its shard was written
 
 
 def _read_raw_fcd(path: Path) -> dict[str, np.ndarray]:
@@ -78,13 +83,12 @@ def _read_raw_fcd(path: Path) -> dict[str, np.ndarray]:
             **{k: cols[k][ok].astype(np.float64) for k in ("x", "y", "angle")}}
 
 
-@pytest.fixture(scope="module")
-def val_shard_run(sumo_tiny_val: Path, tmp_path_factory: pytest.TempPathFactory) -> ShardRun:
-    """The val shard re-run through `run_shard` with `max_agents` lowered, keeping SUMO's FCD and the builder."""
-    stats = read_shard_summary(done_shards(sumo_tiny_val)[0])["stats"]
+def _rerun_shard(split_dir: Path, out: Path, edit: Callable[[DictConfig, NetworkSpec], NetworkSpec]) -> ShardRun:
+    """A split's first shard re-run through `run_shard` with its `data` config and network edited in place by
+    ``edit``, keeping SUMO's FCD and the builder."""
+    stats = read_shard_summary(done_shards(split_dir)[0])["stats"]
     data = OmegaConf.create(stats["data_config"])
-    data.window.max_agents = SMALL_MAX_AGENTS
-    out = tmp_path_factory.mktemp("shard-run")
+    network = edit(data, NetworkSpec(**stats["network_spec"]))
     kept: dict[str, Any] = {}
 
     def spy(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -95,8 +99,8 @@ def val_shard_run(sumo_tiny_val: Path, tmp_path_factory: pytest.TempPathFactory)
             return kept[name]
         return wrapper
 
-    job = ShardJob("val", 0, str(out / "val"), NetworkSpec(**stats["network_spec"]), stats["sim_seed"],
-                   OmegaConf.to_yaml(data), overwrite=True)
+    job = ShardJob(split_dir.name, 0, str(out / split_dir.name), network, stats["sim_seed"], OmegaConf.to_yaml(data),
+                   overwrite=True)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(sumo_prepare, "run_simulation", spy("log", sumo_prepare.run_simulation))
         mp.setattr(sumo_prepare, "SceneBuilder", spy("builder", sumo_prepare.SceneBuilder))
@@ -106,7 +110,29 @@ def val_shard_run(sumo_tiny_val: Path, tmp_path_factory: pytest.TempPathFactory)
     half = np.array([length[v] for v in fcd["type"].tolist()]) / 2
     heading = np.radians(fcd["angle"])  # navigational: 0 = north, clockwise
     fcd["centre"] = np.stack([fcd["x"] - half * np.sin(heading), fcd["y"] - half * np.cos(heading)], axis=1)
-    return ShardRun(kept["builder"], fcd, data.window, list(iter_scenes(out / "val", validate=True)))
+    return ShardRun(kept["builder"], fcd, data.window, list(iter_scenes(out / split_dir.name, validate=True)),
+                    out / split_dir.name)
+
+
+@pytest.fixture(scope="module")
+def val_shard_run(sumo_tiny_val: Path, tmp_path_factory: pytest.TempPathFactory) -> ShardRun:
+    """The val shard re-run through `run_shard` with `max_agents` lowered, keeping SUMO's FCD and the builder."""
+    def edit(data: DictConfig, network: NetworkSpec) -> NetworkSpec:
+        data.window.max_agents = SMALL_MAX_AGENTS
+        return network
+
+    return _rerun_shard(sumo_tiny_val, tmp_path_factory.mktemp("shard-run"), edit)
+
+
+@pytest.fixture(scope="module")
+def busy_shard_run(sumo_tiny_val: Path, tmp_path_factory: pytest.TempPathFactory) -> ShardRun:
+    """The val shard re-run on its grid with 3 lanes per direction, simulated 120 s with a window every 3 s: unlike
+    the tiny splits (mostly one lane, 10 scenes each) it holds every ego category, lane changes included."""
+    def edit(data: DictConfig, network: NetworkSpec) -> NetworkSpec:
+        data.sim.duration, data.window.stride = 120.0, 3.0
+        return dataclasses.replace(network, lanes=3, random_lanes=False)
+
+    return _rerun_shard(sumo_tiny_val, tmp_path_factory.mktemp("busy-run"), edit)
 
 
 def test_layout_and_summary(sumo_tiny_root: Path) -> None:
@@ -134,13 +160,14 @@ def test_networks_differ_between_splits(sumo_tiny_root: Path) -> None:
         assert all(ga != gb for ga in geometry[a] for gb in geometry[b]), (a, b)
 
 
-def test_every_maneuver_is_represented_and_balanced(sumo_tiny_root: Path, val_shard_run: ShardRun) -> None:
+def test_every_maneuver_is_represented_and_balanced(sumo_tiny_root: Path, val_shard_run: ShardRun,
+                                                    busy_shard_run: ShardRun) -> None:
     """Each pick takes, of the categories still available in its window, the one with the fewest scenes so far in
     its shard (ties: rarest first). Replayed exactly on the in-process shard (every window's candidates known), and
-    on every shard from its scenes alone (a category picked later in a window was available before)."""
-    total = dict.fromkeys(MANEUVERS, 0)
-    for split in SPLITS:
-        for shard in done_shards(sumo_tiny_root / "sumo_tiny" / split):
+    on every shard from its scenes alone (a category picked later in a window was available before). Every category
+    occurs in the busy 3-lane shard."""
+    for split_dir in [*(sumo_tiny_root / "sumo_tiny" / split for split in SPLITS), busy_shard_run.split_dir]:
+        for shard in done_shards(split_dir):
             summary = read_shard_summary(shard)
             picks = [Scene.load(shard / name).extras for name in summary["scenes"]]
             counts = dict.fromkeys(MANEUVERS, 0)
@@ -151,8 +178,7 @@ def test_every_maneuver_is_represented_and_balanced(sumo_tiny_root: Path, val_sh
                     assert all(key[cat] < key[m] for m in cats[j + 1:] if m != cat), (shard.name, cats, counts)
                     counts[cat] += 1
             assert counts == summary["stats"]["maneuvers"]
-            total = {m: total[m] + counts[m] for m in MANEUVERS}
-    assert all(total[m] > 0 for m in MANEUVERS), total
+    assert all(busy_shard_run.builder.counts[m] > 0 for m in MANEUVERS), busy_shard_run.builder.counts
 
     builder, cfg = val_shard_run.builder, val_shard_run.window
     counts, uses = dict.fromkeys(MANEUVERS, 0), {}
@@ -176,6 +202,195 @@ def test_every_maneuver_is_represented_and_balanced(sumo_tiny_root: Path, val_sh
             counts[cat] += 1
             uses[ego] = uses.get(ego, 0) + 1
     assert counts == builder.counts
+
+
+# A hand-built junction for the ego-category rule: SUMO lane id -> (centreline, connection direction code or 0).
+# in_0 / in_1 run east (in_1 on the left) to x = -10; there a left turn leads north onto out_0 and a U-turn west
+# onto back_0.
+_TOY_CAR = VehicleType("car", "passenger", 4.8, 1.85, 1.45, 1.0)
+
+
+def _toy_arc(center: tuple[float, float], radius: float, a0: float, a1: float) -> np.ndarray:
+    a = np.radians(np.linspace(a0, a1, 40))
+    return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], axis=1)
+
+
+_TOY_LANES = {
+    "in_0": (np.array([[-300.0, 0.0], [-10.0, 0.0]]), 0),
+    "in_1": (np.array([[-300.0, 3.2], [-10.0, 3.2]]), 0),
+    ":J_0_0": (_toy_arc((-10.0, 10.0), 10.0, -90.0, 0.0), CONN_DIR_CODES["l"]),
+    "out_0": (np.array([[0.0, 10.0], [0.0, 300.0]]), 0),
+    ":J_1_0": (_toy_arc((-10.0, 4.8), 4.8, -90.0, 90.0), CONN_DIR_CODES["t"]),
+    "back_0": (np.array([[-10.0, 9.6], [-300.0, 9.6]]), 0),
+}
+_TOY_LINKS = [("in_0", ":J_0_0"), (":J_0_0", "out_0"), ("in_0", ":J_1_0"), (":J_1_0", "back_0")]
+_TOY_NAMES = list(_TOY_LANES)
+
+
+def _toy_map() -> NetMap:
+    mid = {n: i for i, n in enumerate(_TOY_NAMES)}
+    shapes = [resample(shape, 1.0) for shape, _ in _TOY_LANES.values()]
+    pts = np.concatenate(shapes)
+    k = len(shapes)
+    return NetMap(
+        points=np.concatenate([pts, np.zeros((pts.shape[0], 1))], axis=1).astype(np.float32),
+        offsets=np.concatenate([[0], np.cumsum([p.shape[0] for p in shapes])]).astype(np.int64),
+        ids=np.arange(k, dtype=np.int64), types=np.full(k, MapType.LANE_SURFACE_STREET, np.int16),
+        speed_limit=np.full(k, 13.9, np.float32),
+        entry=IdLists.from_lists([[mid[a] for a, b in _TOY_LINKS if b == n] for n in _TOY_NAMES]),
+        exit=IdLists.from_lists([[mid[b] for a, b in _TOY_LINKS if a == n] for n in _TOY_NAMES]),
+        left=IdLists.from_lists([[mid["in_1"]] if n == "in_0" else [] for n in _TOY_NAMES]),
+        right=IdLists.from_lists([[mid["in_0"]] if n == "in_1" else [] for n in _TOY_NAMES]),
+        stop_lanes=IdLists.empty(k), lane_map_id=mid,
+        lane_conn_dir={n: d for n, (_, d) in _TOY_LANES.items() if d},
+        signal_lane=np.zeros(0, np.int64), signal_stop_point=np.zeros((0, 3), np.float32), signal_tls=[],
+        signal_link=np.zeros(0, np.int64), signal_leftish=np.zeros(0, bool), lane_signals={})
+
+
+def _toy_builder(route: list[str], front: np.ndarray, lateral: np.ndarray | None = None,
+                 lanes: list[str] | None = None, lc_maneuvers: list[tuple[int, int, int, int]] = ()) -> SceneBuilder:
+    """A SceneBuilder over a one-car SimLog: the car's front bumper is ``front[f]`` m along ``route`` at frame f
+    (plus ``lateral[f]`` m to the left), its heading points from the rear (a car length back along the route) to the
+    front, as SUMO's does; its lane is the route's lane under the front unless ``lanes`` names them (a switch
+    between in_0 and in_1 is a lane-change event)."""
+    line = np.concatenate([_TOY_LANES[n][0] if i == 0 else _TOY_LANES[n][0][1:] for i, n in enumerate(route)])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+
+    def at(d: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(d, s, line[:, 0]), np.interp(d, s, line[:, 1])], axis=1)
+
+    head, rear = at(front), at(front - _TOY_CAR.length)
+    yaw = np.arctan2(head[:, 1] - rear[:, 1], head[:, 0] - rear[:, 0])
+    if lateral is not None:
+        head = head + lateral[:, None] * np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+    if lanes is None:
+        ends = np.cumsum([np.linalg.norm(np.diff(_TOY_LANES[n][0], axis=0), axis=1).sum() for n in route])
+        lanes = [route[min(int(np.searchsorted(ends, d)), len(route) - 1)] for d in front.tolist()]
+    n = front.shape[0]
+    events = [(0, t, 1 if lanes[t] == "in_1" else -1) for t in range(1, n)
+              if lanes[t] != lanes[t - 1] and {lanes[t], lanes[t - 1]} == {"in_0", "in_1"}]
+    log = SimLog(step_length=DT, num_frames=n, frame=np.arange(n), agent=np.zeros(n, np.int64), x=head[:, 0],
+                 y=head[:, 1], angle=90.0 - np.degrees(yaw), speed=np.gradient(front) / DT,
+                 lane=np.array([_TOY_NAMES.index(name) for name in lanes], np.int64), agent_names=np.array(["car0"]),
+                 agent_vtype=np.array(["car"]), lane_names=np.array(_TOY_NAMES), frame_start=np.arange(n + 1),
+                 lc_events=np.array(events, np.int64).reshape(-1, 3),
+                 lc_maneuvers=np.array(lc_maneuvers, np.int64).reshape(-1, 4), tls_states={})
+    cfg = WindowConfig(warmup=0.0, stride=1.0, egos_per_window=1, max_ego_repeats=10**6, agent_radius=60.0,
+                       max_agents=8, map_radius=80.0, num_predict=8)
+    return SceneBuilder(log, _toy_map(), [_TOY_CAR], cfg, np.random.default_rng(0), "toy", "toy")
+
+
+def _toy_category(builder: SceneBuilder, start: int) -> str:
+    """The category the ego picking gives the toy car in the window starting at frame ``start``."""
+    ((_, category),) = builder._choose_egos(builder._window(start))
+    return category
+
+
+def _turning_frames(builder: SceneBuilder) -> tuple[int, int]:
+    """First and last frame whose heading differs from the previous frame's."""
+    turning = np.flatnonzero(np.abs(np.diff(builder.rows_state[:, 2])) > 1e-6) + 1
+    return int(turning[0]), int(turning[-1])
+
+
+def test_turn_mostly_outside_the_future_is_not_a_turn() -> None:
+    """A left turn counts when more than half of its heading change over the whole passage (front entering the
+    connector to rear leaving it) lies in frames 11..90, not when the connector merely shows up there."""
+    builder = _toy_builder(["in_0", ":J_0_0", "out_0"], 5.0 + np.arange(500.0))  # 10 m/s
+    a, b = _turning_frames(builder)
+    assert 15 < b - a < 30  # a 15.7 m quarter circle plus a car length at 1 m per frame
+    quarter, three_quarters = a + (b - a) // 4, b - (b - a) // 4
+    assert _toy_category(builder, three_quarters - (CURRENT_INDEX + 1)) == "keep_lane"  # mostly before frame 11
+    assert _toy_category(builder, quarter - (CURRENT_INDEX + 1)) == "turn_left"
+    assert _toy_category(builder, quarter - (NUM_STEPS - 1)) == "keep_lane"  # mostly after frame 90
+    assert _toy_category(builder, three_quarters - (NUM_STEPS - 1)) == "turn_left"
+
+
+def test_waiting_u_turn_car_is_stationary() -> None:
+    """A car standing 2 m into the turnaround for the whole window is `stationary`; once it drives the U-turn
+    inside a window's future, `u_turn`."""
+    f = np.arange(600.0)
+    front = np.where(f < 400, np.minimum(5.0 + f, 292.0), 292.0 + (f - 400))  # waits at 292 m from frame 287 to 400
+    builder = _toy_builder(["in_0", ":J_1_0", "back_0"], front)
+    assert builder.passages.turning.size == 1 and abs(builder.passages.turning[0] - np.pi) < 0.05
+    assert _toy_category(builder, 300) == "stationary"
+    assert _toy_category(builder, 390) == "u_turn"
+
+
+def test_u_turn_cut_by_the_simulation_end_is_judged_by_the_lane_shape() -> None:
+    """A track that ends in the turnaround (the simulation stops) has not shown its whole turn: its passage counts
+    the connection's shape (180 degrees), so the part seen is not most of a U-turn."""
+    builder = _toy_builder(["in_0", ":J_1_0", "back_0"], 5.0 + np.arange(295.0))  # 9 m into the 15 m turnaround
+    seen = builder.track_heading[-1] - builder.track_heading_before[builder.passages.first_row[0]]
+    assert 0.3 * np.pi < seen < FUTURE_SHARE * np.pi  # what the track shows alone would be the whole passage
+    assert abs(builder.passages.turning[0] - np.pi) < 0.05
+    assert _toy_category(builder, 295 - NUM_STEPS) == "keep_lane"
+
+
+def _smooth(f: np.ndarray, f0: float, f1: float) -> np.ndarray:
+    tau = np.clip((f - f0) / (f1 - f0), 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * tau))
+
+
+def test_lane_change_mostly_outside_the_future_is_not_a_lane_change() -> None:
+    """A lane change counts when more than half of its lateral motion over SUMO's maneuver (start to end) lies in
+    frames 11..90."""
+    f = np.arange(200.0)
+    front = 5.0 + f
+    # Starting 1.2 m left of in_0's centre, the car crosses into in_1 (at 1.6 m) early in its 2 m move, frames
+    # 100..140: the switch lies in the window ending at frame 115, but most of the motion comes after it.
+    lateral = 1.2 + 2.0 * _smooth(f, 100, 140)
+    lanes = ["in_1" if d > 1.6 else "in_0" for d in lateral.tolist()]
+    assert 100 < lanes.index("in_1") < 115
+    builder = _toy_builder(["in_0"], front, lateral, lanes, [(0, 100, 140, 1)])
+    assert _toy_category(builder, 115 - (NUM_STEPS - 1)) == "keep_lane"
+    assert _toy_category(builder, 135 - (NUM_STEPS - 1)) == "lane_change_left"
+    assert _toy_category(builder, 105 - (CURRENT_INDEX + 1)) == "lane_change_left"
+    # SUMO's maneuver lasts 60..140 but the car moves over frames 60..90 only: a future from frame 84 holds most of
+    # the maneuver's frames and little of its motion.
+    lateral = 3.2 * _smooth(f, 60, 90)
+    lanes = ["in_1" if d > 1.6 else "in_0" for d in lateral.tolist()]
+    builder = _toy_builder(["in_0"], front, lateral, lanes, [(0, 60, 140, 1)])
+    assert _toy_category(builder, 84 - (CURRENT_INDEX + 1)) == "keep_lane"
+    assert _toy_category(builder, 70 - (CURRENT_INDEX + 1)) == "lane_change_left"
+
+
+def _red_ahead(scene: Scene, t: int) -> bool:
+    """The ego's lane at frame t has signals on its connections and all show stop."""
+    lane = int(scene.extras["sumo_lane_id"][0, t])
+    if lane < 0:
+        return False
+    exits = scene.map_exit[int(np.flatnonzero(scene.map_id == lane)[0])]
+    sig = np.flatnonzero(np.isin(scene.signal_lane_id, exits))
+    return sig.size > 0 and bool(np.isin(scene.signal_state[t, sig], [SignalState.STOP, SignalState.ARROW_STOP]).all())
+
+
+def test_ego_futures_match_their_tags(sumo_tiny_root: Path, busy_shard_run: ShardRun) -> None:
+    """Measured from the written scenes' arrays over frames 10..90 (grids: every turn is 90 degrees), every ego's
+    future shows its tag: U-turns turn more than half of 180 degrees, turns more than half of 90 (5 degrees spared
+    for the heading outside the junction), lane changes move sideways towards their side, stationary egos travel
+    less than STATIONARY_PATH_M, the rest travel more; stop_at_red egos stand at a red light; no other ego turns
+    most of a turn."""
+    scenes = [s for split in SPLITS for s in _scenes(sumo_tiny_root, split)] + busy_shard_run.scenes
+    seen: dict[str, list[float]] = {}
+    for scene in scenes:
+        f = ego_future(scene)
+        cat, path, turn, lateral = f["maneuver"], f["path_m"], f["heading_deg"], f["lateral_m"]
+        seen.setdefault(cat, []).append(lateral)
+        assert (path < STATIONARY_PATH_M) == (cat == "stationary") or cat == "stop_at_red", (scene.scenario_id, f)
+        if cat == "u_turn":
+            assert turn > 90.0, (scene.scenario_id, f)
+        elif cat in ("turn_left", "turn_right"):
+            assert (turn if cat == "turn_left" else -turn) > 40.0, (scene.scenario_id, f)
+        else:
+            assert abs(turn) < 50.0, (scene.scenario_id, f)
+        if cat.startswith("lane_change"):
+            assert (lateral if cat == "lane_change_left" else -lateral) > 0.25, (scene.scenario_id, f)
+        if cat == "stop_at_red":
+            speed = np.linalg.norm(scene.agent_state[0, :, VX:VY + 1], axis=-1)
+            assert any(speed[t] < 0.3 and _red_ahead(scene, t) for t in range(CURRENT_INDEX + 1, NUM_STEPS)), f
+    assert set(seen) == set(MANEUVERS), seen.keys()
+    changes = np.abs(seen["lane_change_left"] + seen["lane_change_right"])
+    assert changes.size >= 5 and np.median(changes) > 1.75, changes  # typically most of a 3.2 m lane
 
 
 def test_scene_contents_follow_waymo_conventions(sumo_tiny_val: Path) -> None:
@@ -230,8 +445,10 @@ def test_ego_lies_on_its_ground_truth_lane(val_shard_run: ShardRun) -> None:
 
 def test_velocity_matches_displacement(sumo_tiny_root: Path) -> None:
     """Vehicles' (vx, vy) is the step's displacement / DT. A box turning at rate w moves its centre up to L/2 * w
-    off the bumper's velocity (SUMO's speed; tight U-turns: ~3 m/s); sublane lane changes add lateral speed."""
-    errors, slack = [], []
+    off the bumper's velocity (SUMO's speed; tight U-turns: ~3 m/s); sublane lane changes add lateral speed. On
+    junction lanes SUMO's own front position now and then steps short (a left turn through an internal junction:
+    0.3 m instead of 0.6 m at 6 m/s), rare and bounded."""
+    errors, slack, junction = [], [], []
     for split in SPLITS:
         for scene in _scenes(sumo_tiny_root, split):
             veh = scene.agent_type == AgentType.VEHICLE
@@ -239,12 +456,15 @@ def test_velocity_matches_displacement(sumo_tiny_root: Path) -> None:
             both = valid[:, 1:] & valid[:, :-1]
             err = np.linalg.norm(np.diff(s[:, :, X:Y + 1], axis=1) / DT - s[:, 1:, VX:VY + 1], axis=-1)
             turn = np.abs(_wrap(np.diff(s[:, :, HEADING], axis=1))) / DT
+            conn = scene.extras["sumo_conn_dir"][veh]
             errors.append(err[both])
             slack.append((s[:, 1:, LENGTH] / 2 * turn)[both])
-    err, slack = np.concatenate(errors), np.concatenate(slack)
-    assert err.size > 10000
+            junction.append(((conn[:, 1:] != 0) | (conn[:, :-1] != 0))[both])
+    err, slack, junction = np.concatenate(errors), np.concatenate(slack), np.concatenate(junction)
+    assert err.size > 10000 and junction.sum() > 1000
     assert np.median(err) < 0.01 and np.quantile(err - slack, 0.99) < 0.01, np.quantile(err - slack, [0.5, 0.99])
-    assert np.all(err <= slack + 1.5), (err - slack).max()
+    assert np.all(err[~junction] <= slack[~junction] + 1.5), (err - slack)[~junction].max()
+    assert np.mean(err[junction] > slack[junction] + 1.5) < 1e-3 and np.all(err <= slack + 3.0), (err - slack).max()
 
 
 def test_map_and_agents_follow_the_selection_rules(val_shard_run: ShardRun) -> None:

@@ -21,8 +21,45 @@ from arma.data.sumo.simulate import SimLog
 
 # Ego maneuver categories, rarest first (the order breaks ties when balancing).
 MANEUVERS = ("u_turn", "turn_left", "turn_right", "lane_change_left", "lane_change_right", "stop_at_red",
-             "keep_lane")
+             "stationary", "keep_lane")
+# Junction connection directions (map_build.CONN_DIR_CODES) of each turning category, by priority.
+_TURN_CODES = {"u_turn": (4,), "turn_left": (2, 5), "turn_right": (3, 6)}
 _STOP_SPEED = 0.3  # m/s: below this a vehicle counts as stopped (the paper's stationary threshold)
+# A maneuver tags the ego only when more than this share of it lies in the future frames: "most of it".
+FUTURE_SHARE = 0.5
+# m travelled over the 8 s future: less (0.6 m/s on average, a walking pace) shows no maneuver, only waiting.
+STATIONARY_PATH_M = 5.0
+# m of lateral motion over a whole lane-change maneuver: less is noise (SUMO switched a straddling car's lane), so
+# the share of its frames in the future decides instead.
+LATERAL_NOISE_M = 0.1
+FUTURE = slice(CURRENT_INDEX + 1, NUM_STEPS)  # the frames a tag describes (WOMD's 8 s to predict)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _lane_offsets(line: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Signed offset (m, left positive) of points ``xy`` [P, 2] from polyline ``line`` [n >= 2, 2]."""
+    a, ab = line[:-1], np.diff(line, axis=0)  # [S, 2]
+    length2 = np.maximum((ab ** 2).sum(-1), 1e-12)
+    u = np.clip(((xy[:, None] - a[None]) * ab[None]).sum(-1) / length2, 0.0, 1.0)  # [P, S]
+    k = np.linalg.norm(xy[:, None] - (a[None] + u[..., None] * ab[None]), axis=-1).argmin(axis=1)  # nearest segment
+    rel = xy - a[k]
+    return (ab[k, 0] * rel[:, 1] - ab[k, 1] * rel[:, 0]) / np.sqrt(length2[k])
+
+
+@dataclass
+class _Passages:
+    """Every vehicle's passages through a turning junction connection, from its front entering the connector
+    to its rear leaving it (its front one body length past the end): SUMO's heading points from the rear to the
+    front bumper, so only then is the turn complete. ``*_row`` index the SimLog rows in track order."""
+
+    agent: np.ndarray  # int64 [P]
+    code: np.ndarray  # int8 [P], connection direction
+    first_row: np.ndarray  # int64 [P], first row on the connector
+    last_row: np.ndarray  # int64 [P], the rear's first row past it (or the track's last row)
+    turning: np.ndarray  # float64 [P], rad, heading change over the whole passage (left positive)
 
 
 @dataclass(frozen=True)
@@ -72,6 +109,14 @@ class SceneBuilder:
                                  np.int8)
         self.signal_codes = self._signal_codes()  # int8 [F, S]
         self.lane_red = self._lane_red()  # bool [L+1, F]
+        self.lane_internal = np.array([n.startswith(":") for n in log.lane_names.tolist()] + [True])  # junction lanes
+        self.map_dir = {net_map.lane_map_id[n]: d for n, d in net_map.lane_conn_dir.items()}  # map id -> direction
+        self.track = np.lexsort((log.frame, log.agent))  # [R]: rows of each agent's track, frame order
+        self.track_start = np.searchsorted(log.agent[self.track], np.arange(len(log.agent_names) + 1))  # [A_all+1]
+        self.passages = self._passages()
+        mv = log.lc_maneuvers[np.argsort(log.lc_maneuvers[:, 0], kind="stable")]
+        self.lc_by_agent = mv, np.searchsorted(mv[:, 0], np.arange(len(log.agent_names) + 1))
+        self.lc_lateral = [self._lateral_motion(*row) for row in mv.tolist()]
         self.counts = dict.fromkeys(MANEUVERS, 0)
         self.ego_uses: dict[int, int] = {}
 
@@ -107,6 +152,80 @@ class SceneBuilder:
             if sig:
                 red[i] = stop[:, sig].all(axis=1)
         return red
+
+    def _passages(self) -> _Passages:
+        """Passages of every track (rows in ``self.track`` order); also sets the tracks' accumulated heading."""
+        log, rows = self.log, self.track
+        agent = log.agent[rows]
+        first = np.ones(rows.shape[0], bool)
+        first[1:] = agent[1:] != agent[:-1]
+        step = _wrap(np.diff(self.rows_state[rows, 2].astype(np.float64), prepend=0.0))
+        step[first] = 0.0
+        self.track_heading = np.cumsum(step)  # [R], rad: after each row's step
+        self.track_heading_before = self.track_heading - step  # [R]: before it
+        moved = np.hypot(np.diff(log.x[rows], prepend=0.0), np.diff(log.y[rows], prepend=0.0))
+        moved[first] = 0.0
+        path = np.cumsum(moved)  # front bumper, nondecreasing over all rows
+        code = self.lane_dir[log.lane[rows]]
+        change = first.copy()
+        change[1:] |= code[1:] != code[:-1]
+        run_first = np.flatnonzero(change)
+        run_last = np.append(run_first[1:], rows.shape[0]) - 1
+        keep = np.isin(code[run_first], [c for codes in _TURN_CODES.values() for c in codes])
+        run_first, run_last, who = run_first[keep], run_last[keep], agent[run_first[keep]]
+        track_last = self.track_start[who + 1] - 1
+        clear = np.searchsorted(path, path[run_last] + self.agent_size[who, 0], side="left")
+        last = np.minimum(clear, track_last)
+        turning = self.track_heading[last] - self.track_heading_before[run_first]
+        for k in np.flatnonzero(clear > track_last):  # the track ends before the rear is out: the lane shape's angle
+            nominal = self._connector_turning(int(log.lane[rows[run_first[k]]]))
+            turning[k] = nominal if abs(nominal) > abs(turning[k]) else turning[k]
+        return _Passages(who.astype(np.int64), code[run_first], run_first, last, turning)
+
+    def _connector_turning(self, lane: int) -> float:
+        """Nominal heading change (rad) of the connection that junction lane ``lane`` (SimLog code) starts: from the
+        end of the lane before it, along its shape and those of the junction lanes of the same direction after it, to
+        the start of the lane after the junction."""
+        m, d = self.map, int(self.lane_dir[lane])
+        feature = int(self.lane_map_id[lane])
+
+        def shape(k: int) -> np.ndarray:
+            return m.points[m.offsets[k]:m.offsets[k + 1], :2].astype(np.float64)
+
+        before = [e for e in m.entry[feature].tolist() if e not in self.map_dir]
+        shapes, seen = [shape(before[0])[-2:]] if before else [], set()
+        while feature >= 0 and feature not in seen:
+            seen.add(feature)
+            shapes.append(shape(feature))
+            after = m.exit[feature].tolist()
+            onward = [e for e in after if self.map_dir.get(e) == d]
+            if not onward and after and after[0] not in self.map_dir:
+                shapes.append(shape(after[0])[:2])
+            feature = onward[0] if onward else -1
+        seg = np.diff(np.concatenate(shapes), axis=0)
+        seg = seg[np.linalg.norm(seg, axis=1) > 1e-6]
+        return float(_wrap(np.diff(np.arctan2(seg[:, 1], seg[:, 0]))).sum()) if seg.shape[0] > 1 else 0.0
+
+    def _lateral_motion(self, agent: int, start: int, end: int, direction: int) -> np.ndarray:
+        """Lateral position (m, towards ``direction``) of a lane-change maneuver's box centre at frames ``start - 1``
+        to ``end``: each step's sideways motion relative to the lane the agent was on, summed (junction lanes and
+        lanes off the map add nothing)."""
+        lo = max(self._track_row(agent, start - 1), int(self.track_start[agent]))
+        rows = self.track[lo:self._track_row(agent, end + 1)]
+        if rows.size == 0:  # logged after the agent's last FCD frame
+            return np.zeros(end - start + 2)
+        xy, lane = self.rows_state[rows, :2].astype(np.float64), self.log.lane[rows]
+        step = np.zeros(rows.shape[0])
+        m = self.map
+        for code in np.unique(lane[:-1]):
+            feature = int(self.lane_map_id[code])
+            if feature < 0 or self.lane_internal[code] or m.offsets[feature + 1] - m.offsets[feature] < 2:
+                continue
+            j = np.flatnonzero(lane[:-1] == code)  # steps j -> j + 1 made from this lane
+            line = m.points[m.offsets[feature]:m.offsets[feature + 1], :2].astype(np.float64)
+            step[j + 1] = _lane_offsets(line, xy[j + 1]) - _lane_offsets(line, xy[j])
+        position = np.cumsum(step) * direction
+        return np.interp(np.arange(start - 1, end + 1), self.log.frame[rows], position)  # held before the track
 
     def window_starts(self) -> list[int]:
         dt = self.log.step_length
@@ -154,25 +273,73 @@ class SceneBuilder:
         return event, maneuver
 
     def maneuver(self, w: _Window, i: int) -> str:
-        """Category of agent ``i``'s future (current frame to the end), by priority."""
-        fut = slice(CURRENT_INDEX, NUM_STEPS)
-        dirs = set(self.lane_dir[w.lane[i, fut]].tolist())
-        if 4 in dirs:
-            return "u_turn"
-        if dirs & {2, 5}:
-            return "turn_left"
-        if dirs & {3, 6}:
-            return "turn_right"
-        lc = w.lc_event[i, fut]
-        if np.any(lc > 0):
-            return "lane_change_left"
-        if np.any(lc < 0):
-            return "lane_change_right"
-        frames = np.arange(w.start + CURRENT_INDEX, w.start + NUM_STEPS)
-        stopped = w.speed[i, fut] < _STOP_SPEED
-        if np.any(stopped & self.lane_red[w.lane[i, fut], frames]):
+        """Category of agent ``i``'s future (frames 11..90), by priority. A U-turn, turn or lane change counts only
+        when more than FUTURE_SHARE of it lies in the future (of the heading change over its whole passage through
+        the junction connector, which may begin before the window or end after it; of the lateral motion over SUMO's
+        lane-change maneuver, start to end), and only for a vehicle that travels at least STATIONARY_PATH_M.
+        Otherwise: stopped at a red light (stop_at_red), else keep_lane, or stationary when it did not travel."""
+        moved = self._future_path(w, i) >= STATIONARY_PATH_M
+        if moved:
+            category = self._future_turn(w, i) or self._future_lane_change(w, i)
+            if category:
+                return category
+        frames = np.arange(w.start + FUTURE.start, w.start + NUM_STEPS)
+        stopped = w.speed[i, FUTURE] < _STOP_SPEED
+        if np.any(stopped & self.lane_red[w.lane[i, FUTURE], frames]):
             return "stop_at_red"
-        return "keep_lane"
+        return "keep_lane" if moved else "stationary"
+
+    @staticmethod
+    def _future_path(w: _Window, i: int) -> float:
+        """Metres agent ``i``'s box centre travels from the current frame to the window's end."""
+        xy = w.state[i, CURRENT_INDEX:, X:Y + 1].astype(np.float64)
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+
+    def _track_row(self, agent: int, frame: int) -> int:
+        """Row (``self.track`` order) of ``agent`` at ``frame``, or of its first frame after it."""
+        lo, hi = self.track_start[agent], self.track_start[agent + 1]
+        return int(lo + np.searchsorted(self.log.frame[self.track[lo:hi]], frame))
+
+    def _future_turn(self, w: _Window, i: int) -> str | None:
+        agent, p = int(w.agents[i]), self.passages
+        lo, hi = np.searchsorted(p.agent, [agent, agent + 1])
+        if lo == hi:
+            return None
+        r0 = self._track_row(agent, w.start + FUTURE.start)
+        r1 = self._track_row(agent, w.start + NUM_STEPS) - 1  # last future row
+        for category, codes in _TURN_CODES.items():
+            for k in range(lo, hi):
+                a, b = max(int(p.first_row[k]), r0), min(int(p.last_row[k]), r1)
+                if p.code[k] not in codes or b < a:
+                    continue
+                inside = self.track_heading[b] - self.track_heading_before[a]
+                if inside * np.sign(p.turning[k]) > FUTURE_SHARE * abs(p.turning[k]):
+                    return category
+        return None
+
+    def _future_lane_change(self, w: _Window, i: int) -> str | None:
+        """A lane-change maneuver more than FUTURE_SHARE of whose lateral motion (of its frames, where it shows less
+        than LATERAL_NOISE_M) lies in the future; left before right."""
+        agent = int(w.agents[i])
+        mv, first = self.lc_by_agent
+        f0, f1 = w.start + FUTURE.start, w.start + NUM_STEPS - 1
+        mostly = {1: False, -1: False}
+        for j in range(first[agent], first[agent + 1]):
+            _, start, end, direction = mv[j].tolist()
+            if end < f0 or start > f1:
+                continue
+            a, b = max(start, f0), min(end, f1)
+            lateral = self.lc_lateral[j]
+            if lateral[-1] - lateral[0] > LATERAL_NOISE_M:  # lateral[k]: frame start - 1 + k
+                share = (lateral[b - start + 1] - lateral[a - start]) / (lateral[-1] - lateral[0])
+            else:
+                share = (b - a + 1) / (end - start + 1)
+            mostly[direction] |= share > FUTURE_SHARE
+        if mostly[1]:
+            return "lane_change_left"
+        if mostly[-1]:
+            return "lane_change_right"
+        return None
 
     def _choose_egos(self, w: _Window) -> list[tuple[int, str]]:
         """Vehicles valid over the whole window, rarest maneuver category first."""
