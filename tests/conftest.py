@@ -33,3 +33,22 @@ def kernels(request: pytest.FixtureRequest) -> object:
     with compiled_kernels(request.param == "compiled") as active:
         assert active == (request.param == "compiled"), "torch.compile is unavailable on this machine"
         yield request.param
+
+
+def _train_tiny(root: Path, run: Path, *overrides: str) -> Path:
+    run_script("train.py", "experiment=tiny", f"paths.data_dir={root}", f"hydra.run.dir={run}",
+               "trainer.limit_train_batches=2", "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", *overrides)
+    return run / "checkpoints" / "last.ckpt"
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoints(sumo_tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One tiny checkpoint of every model kind (2 steps each), trained once on sumo_tiny through train.py."""
+    runs = tmp_path_factory.mktemp("tiny_runs")
+    foundation = _train_tiny(sumo_tiny_root, runs / "foundation")
+    staged = f"foundation_ckpt={foundation}"
+    return {"foundation": foundation,
+            "meta": _train_tiny(sumo_tiny_root, runs / "meta", "stage=meta", staged),
+            "long_interval": _train_tiny(sumo_tiny_root, runs / "long_interval", "stage=long_interval", staged),
+            "regression": _train_tiny(sumo_tiny_root, runs / "regression", "model=regression", "stage=regression",
+                                      "model.future_frames=80")}

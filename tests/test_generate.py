@@ -26,19 +26,10 @@ INJECT_FRAME, INJECT_FRAMES = 12, 5  # generated steps 2..6
 LANE_CHANGE = int(MetaAction.LEFT_LANE_CHANGE)
 
 
-def _train(root: Path, run: Path, *overrides: str) -> Path:
-    run_script("train.py", "experiment=tiny", f"paths.data_dir={root}", f"hydra.run.dir={run}",
-               "trainer.limit_train_batches=2", "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", *overrides)
-    return run / "checkpoints" / "last.ckpt"
-
-
 @pytest.fixture(scope="module")
-def checkpoints(sumo_tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A foundation and a meta checkpoint staged on it, trained once for this module."""
-    runs = tmp_path_factory.mktemp("generate_runs")
-    foundation = _train(sumo_tiny_root, runs / "foundation")
-    meta = _train(sumo_tiny_root, runs / "meta", "stage=meta", f"foundation_ckpt={foundation}")
-    return {"foundation": foundation, "meta": meta}
+def checkpoints(tiny_checkpoints: dict[str, Path]) -> dict[str, Path]:
+    """A foundation and a meta checkpoint staged on it (the session's tiny checkpoints)."""
+    return {"foundation": tiny_checkpoints["foundation"], "meta": tiny_checkpoints["meta"]}
 
 
 def _val_samples(root: Path) -> list[Path]:

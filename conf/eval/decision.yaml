@@ -1,0 +1,15 @@
+# Decision following (paper §5.2, App. D): inject each listed scene's target into the ego at the current frame,
+# sample num_rollouts futures (other agents on the foundation), judge each with the labeler.
+name: decision
+split: val
+list: ${paths.root_dir}/lists/decision-${data.name}-${eval.split}-v1.json   # eval=decision_list builds it
+limit_scenes: null         # listed scenes spread evenly over the list (null = all); e.g. 40 for the CPU profile
+num_rollouts: 10           # N samples per scene (the paper's 10)
+num_steps: 80              # 8 s
+batch_size: 1              # scenes per rollout batch (seeds depend on the batch's scenes: keep 1 to compare runs)
+inject_frames: 1           # the target is forced at the current frame only, then the model's own meta-actions
+others: foundation         # the other agents: no meta-actions
+sampling:
+  temperature: 1.0
+  top_k: 0
+  top_p: 1.0

@@ -1,0 +1,16 @@
+"""Evaluate a checkpoint: `python evaluate.py eval=decision|realism|intent ckpt=<run>/checkpoints/last.ckpt`;
+`python evaluate.py eval=decision_list` mines the decision benchmark's scene list."""
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    from arma.evaluation.run import evaluate
+
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

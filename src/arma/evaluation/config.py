@@ -1,0 +1,90 @@
+"""Typed schema of the ``eval`` config group (conf/eval/*.yaml): a wrong key, type or value fails at start naming
+``eval.<key>``."""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from arma.rollout.plan import SOURCES
+from arma.rollout.sampling import SamplingConfig
+
+EVAL_KINDS = ("decision", "realism", "intent", "decision_list")
+REALISM_CONFIGS = ("2024", "2025")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Every evaluation's keys; each kind reads the ones its yaml sets (the others keep their defaults)."""
+
+    name: str
+    split: str = "val"
+    list: str | None = None  # decision / intent / decision_list: the benchmark list file
+    max_per_class: int = 150  # decision_list
+    limit_scenes: int | None = None  # scenes (spread evenly over the list or split); null = all
+    num_rollouts: int = 10
+    num_steps: int = 80
+    batch_size: int = 1  # scenes per rollout batch
+    inject_frames: int = 1  # decision / intent: frames the target is forced from the current one (then sampled)
+    ego: str = "sampled"  # realism: meta-action source of the ego (sampled / log / foundation)
+    others: str = "foundation"  # meta-action source of the other agents
+    config: str = "2025"  # realism: sim-agents challenge config
+    official_quirks: bool = True  # realism: match the official code's behaviour (false = the corrected variant)
+    export: bool = False  # realism: also write the rollouts as a sim-agents submission
+    submission: dict = field(default_factory=dict)  # realism export: SubmissionMetadata fields (account_name, ...)
+    return_window: int = 30  # intent: frames after a maneuver ends within which keep lane must return
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+    def __post_init__(self) -> None:
+        if self.name not in EVAL_KINDS:
+            raise ValueError(f"eval.name={self.name!r}: must be one of {list(EVAL_KINDS)} (eval=<name>)")
+        for key in ("max_per_class", "num_rollouts", "num_steps", "batch_size", "inject_frames", "return_window"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"eval.{key}={getattr(self, key)}: must be >= 1")
+        if self.limit_scenes is not None and self.limit_scenes < 1:
+            raise ValueError(f"eval.limit_scenes={self.limit_scenes}: must be >= 1 or null")
+        for key in ("ego", "others"):
+            if getattr(self, key) not in SOURCES:
+                raise ValueError(f"eval.{key}={getattr(self, key)!r}: must be one of {list(SOURCES)}")
+        if self.config not in REALISM_CONFIGS:
+            raise ValueError(f"eval.config={self.config!r}: must be one of {list(REALISM_CONFIGS)}")
+        if self.name in ("decision", "intent", "decision_list") and not self.list:
+            raise ValueError(f"eval.list: eval={self.name} needs the benchmark list file")
+
+
+def _type_ok(value: Any, hint: Any) -> bool:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(value, h) for h in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, hint)
+
+
+def eval_config(values: Mapping[str, Any]) -> EvalConfig:
+    """Validate a plain mapping of the ``eval`` group (unknown keys and wrong types fail naming the key)."""
+    values = dict(values)
+    hints = typing.get_type_hints(EvalConfig)
+    names = {f.name for f in dataclasses.fields(EvalConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"eval.{unknown[0]}: unknown key (keys: {sorted(names)})")
+    sampling = values.pop("sampling", None)
+    if sampling is not None and not isinstance(sampling, Mapping):
+        raise ValueError(f"eval.sampling={sampling!r}: must be a mapping of temperature, top_k, top_p")
+    for key, value in values.items():
+        if not _type_ok(value, hints[key]):
+            raise ValueError(f"eval.{key}={value!r}: expected {hints[key]}")
+    try:
+        parsed = SamplingConfig.from_mapping(sampling)
+    except ValueError as err:
+        raise ValueError(f"eval.{err}") from None
+    return EvalConfig(**values, sampling=parsed)

@@ -1,0 +1,111 @@
+"""Rollouts of evaluation batches: one policy per checkpoint, per-batch plans (an injected target per scene or
+sampled meta-actions), and seeds that depend only on the run seed and the scenes (so every model kind and every
+process split sees the same draws for the same scenes). ``ckpt=log`` replays the logged futures instead: the
+benchmarks' ceiling (every sample is the log)."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from arma.models.checkpoint import TrainedNetworks
+from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn
+from arma.rollout.buffers import simulated_agents
+from arma.rollout.plan import MetaPlan, build_plan
+from arma.rollout.policy import Policy
+from arma.training.collate import TrainBatch
+
+FOUNDATION = "foundation"
+LOG_REPLAY = "log"
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """What one evaluation samples: R rollouts of S steps with these meta-action sources and injection length."""
+
+    num_rollouts: int
+    num_steps: int
+    ego: str
+    others: str
+    inject_frames: int
+    sampling: SamplingConfig
+    seed: int
+
+
+def make_policy(nets: TrainedNetworks, step_fn: StepFn, num_rollouts: int, num_steps: int, current: int,
+                sampling: SamplingConfig) -> Policy:
+    frames = current + 1 + num_steps
+    if frames > nets.cfg.max_frames:
+        raise ValueError(f"eval.num_steps={num_steps}: {frames} frames exceed the checkpoint's model.max_frames="
+                         f"{nets.cfg.max_frames}")
+    if nets.regression is not None and num_steps != nets.cfg.future_frames:
+        raise ValueError(f"eval.num_steps={num_steps}: the regression checkpoint predicts model.future_frames="
+                         f"{nets.cfg.future_frames} frames")
+    return Policy(nets, step_fn, RolloutConfig(num_rollouts=num_rollouts, num_steps=num_steps, current_index=current,
+                                               sampling=sampling))
+
+
+def batch_generator(seed: int, scenario_ids: Sequence[str], device: torch.device) -> torch.Generator:
+    """A generator seeded by the run seed and the batch's scenario ids."""
+    digest = hashlib.sha1(("|".join([str(seed), *scenario_ids])).encode()).digest()
+    return torch.Generator(device=device).manual_seed(int.from_bytes(digest[:8], "little") & (2**63 - 1))
+
+
+def batch_plan(batch: TrainBatch, nets: TrainedNetworks, policy: Policy, ego: str, others: str,
+               targets: Sequence[int] | None, inject_frames: int, num_steps: int) -> MetaPlan:
+    """The plan of a batch: sources (a foundation takes none), and each scene's target forced on its ego from the
+    current frame for ``inject_frames`` frames (the whole future for an interval model)."""
+    if nets.stage == FOUNDATION:
+        ego = others = FOUNDATION
+    simulated = simulated_agents(batch.inputs, batch.current_index)
+    agent_id = torch.zeros_like(batch.ego_index)[:, None].expand(-1, simulated.shape[1])
+    plan = build_plan(batch.meta_action, batch.long_label, simulated, batch.ego_index, agent_id,
+                      batch.current_index, num_steps, policy.horizon, ego=ego, others=others)
+    if targets is not None and nets.stage != FOUNDATION:
+        now = batch.current_index
+        frames = num_steps if policy.horizon == "interval" else inject_frames
+        assert plan.forced is not None
+        for b, target in enumerate(targets):
+            plan.forced[b, int(batch.ego_index[b]), now:now + frames] = int(target)
+    return plan
+
+
+def run_batch(policy: Policy, batch: TrainBatch, plan: MetaPlan, seed: int, device: torch.device) -> RolloutResult:
+    move = lambda t: None if t is None else t.to(device)  # noqa: E731
+    plan = MetaPlan(source=move(plan.source), meta=move(plan.meta), forced=move(plan.forced))
+    return policy.run(batch.inputs.to(device), plan, batch_generator(seed, batch.scenario_id, device))
+
+
+def log_replay(batch: TrainBatch, num_rollouts: int, num_steps: int) -> RolloutResult:
+    """The logged futures as R identical rollouts (x, y, θ, speed; an invalid frame holds the last valid pose)."""
+    frames = batch.current_index + 1 + num_steps
+    log = batch.log_state[:, :, :frames].double()  # [B, N, T, 5]
+    valid = batch.log_valid[:, :, :frames]
+    state = torch.cat((log[..., :3], log[..., 3:5].norm(dim=-1, keepdim=True)), dim=-1)  # [B, N, T, 4]
+    last = torch.cummax(torch.where(valid, torch.arange(frames), 0), dim=2).values  # [B, N, T]
+    state = state.gather(2, last[..., None].expand_as(state))
+    repeat = lambda t: t[:, None].expand(-1, num_rollouts, *t.shape[1:])  # noqa: E731
+    future = batch.meta_action[:, :, batch.current_index:batch.current_index + num_steps]  # [B, N, S]
+    return RolloutResult(states=repeat(state), valid=repeat(valid), tokens=repeat(torch.full_like(future, -1)),
+                         meta_actions=repeat(future), logits=None)
+
+
+def sample_futures(nets: TrainedNetworks | None, step_fn: StepFn | None, batch: TrainBatch, how: Sampling,
+                   targets: Sequence[int] | None, device: torch.device) -> RolloutResult:
+    """Rollouts of a batch under ``how`` (targets: each scene's class injected into its ego, or None); the log
+    replayed when ``nets`` is None."""
+    if nets is None:
+        return log_replay(batch, how.num_rollouts, how.num_steps)
+    assert step_fn is not None
+    policy = make_policy(nets, step_fn, how.num_rollouts, how.num_steps, batch.current_index, how.sampling)
+    plan = batch_plan(batch, nets, policy, how.ego, how.others, targets, how.inject_frames, how.num_steps)
+    return run_batch(policy, batch, plan, how.seed, device)
+
+
+def states_of(result: RolloutResult, b: int) -> np.ndarray:
+    """Scene ``b``'s rollout states as float64 numpy [R, n, T, 4] (x, y, θ, v)."""
+    return result.states[b].double().cpu().numpy()
