@@ -142,12 +142,14 @@ def test_staged_and_joint_runs_read_the_same_data_order(sumo_tiny_root: Path) ->
         dm.setup("fit")
         loader = dm.train_dataloader()
         epochs = []
-        for epoch in (0, 1):
+        for epoch in (0, 1, 2):
             loader.sampler.set_epoch(epoch)
             epochs.append([sid for b in loader for sid in b.scenario_id])
         orders[stage] = epochs
     assert orders["meta"] == orders["joint"]
-    assert orders["meta"][0] != orders["meta"][1] and sorted(orders["meta"][0]) == sorted(orders["meta"][1])
+    first = orders["meta"][0]
+    assert all(sorted(order) == sorted(first) for order in orders["meta"])  # every epoch reads every scene once
+    assert len({tuple(order) for order in orders["meta"]}) > 1  # in an order that changes with the epoch
 
 
 def test_one_policy_runs_every_model_kind_under_an_injection(batch: TrainBatch) -> None:

@@ -175,14 +175,15 @@ def meta_sources(nets: TrainedNetworks, options: GenerateOptions) -> tuple[str, 
     return FOUNDATION, FOUNDATION
 
 
-def check_frames(nets: TrainedNetworks, num_steps: int, current: int) -> None:
-    """The rollout fits the model: frames within model.max_frames, the regression model's fixed future."""
+def check_frames(nets: TrainedNetworks, num_steps: int, current: int, key: str = "num_steps") -> None:
+    """The rollout fits the model: frames within model.max_frames, the regression model's fixed future (errors
+    name ``key``)."""
     frames = current + 1 + num_steps
     if frames > nets.cfg.max_frames:
-        raise ValueError(f"num_steps={num_steps}: {frames} frames (current frame {current} + 1 + num_steps) exceed "
+        raise ValueError(f"{key}={num_steps}: {frames} frames (current frame {current} + 1 + {key}) exceed "
                          f"the checkpoint's model.max_frames={nets.cfg.max_frames}")
     if nets.regression is not None and num_steps != nets.cfg.future_frames:
-        raise ValueError(f"num_steps={num_steps}: the regression checkpoint predicts model.future_frames="
+        raise ValueError(f"{key}={num_steps}: the regression checkpoint predicts model.future_frames="
                          f"{nets.cfg.future_frames} frames")
 
 

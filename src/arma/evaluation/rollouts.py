@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from arma.evaluation.generate import check_frames
 from arma.models.checkpoint import TrainedNetworks
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn
 from arma.rollout.buffers import simulated_agents
@@ -38,13 +39,7 @@ class Sampling:
 
 def make_policy(nets: TrainedNetworks, step_fn: StepFn, num_rollouts: int, num_steps: int, current: int,
                 sampling: SamplingConfig) -> Policy:
-    frames = current + 1 + num_steps
-    if frames > nets.cfg.max_frames:
-        raise ValueError(f"eval.num_steps={num_steps}: {frames} frames exceed the checkpoint's model.max_frames="
-                         f"{nets.cfg.max_frames}")
-    if nets.regression is not None and num_steps != nets.cfg.future_frames:
-        raise ValueError(f"eval.num_steps={num_steps}: the regression checkpoint predicts model.future_frames="
-                         f"{nets.cfg.future_frames} frames")
+    check_frames(nets, num_steps, current, "eval.num_steps")
     return Policy(nets, step_fn, RolloutConfig(num_rollouts=num_rollouts, num_steps=num_steps, current_index=current,
                                                sampling=sampling))
 
