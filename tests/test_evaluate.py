@@ -19,11 +19,11 @@ from arma.evaluation.config import eval_config
 from arma.evaluation.decision_list import build_list, ego_target, read_list, sumo_confirms
 from arma.evaluation.generate import scene_file
 from arma.evaluation.judge import Bounds, judge_scene
-from arma.evaluation.realism import SCENE_FIELDS
 from arma.evaluation.results import PER_SCENE_DIR
 from arma.evaluation.scenes import cache_index
 from arma.labels import label_meta_actions
 from arma.metrics.realism import aggregate, score_scenario
+from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.preprocess.cache import load_sample
 
 pytestmark = pytest.mark.slow
@@ -235,7 +235,7 @@ def test_realism_for_foundation_and_controllable_and_export(sumo_tiny_root: Path
                for kind, out in runs.items()}
     assert [r["scenario_id"] for r in records["foundation"]] == [r["scenario_id"] for r in records["meta"]]
     m = _metrics(runs["meta"])
-    official_mean = aggregate([{k: r[k] for k in SCENE_FIELDS} for r in records["meta"]])
+    official_mean = aggregate([{k: r[k] for k in SCENARIO_FIELDS} for r in records["meta"]])
     assert all(m[k] == pytest.approx(v) for k, v in official_mean.items())
     assert 0 < m["realism_meta_metric"] <= 1 and m["min_ade"] > 0
     shards = sorted((runs["meta"] / "submission").glob("arma.binproto-*"))

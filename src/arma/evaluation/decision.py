@@ -11,11 +11,8 @@ from typing import Any
 import torch
 
 from arma.evaluation.config import EvalConfig
-from arma.evaluation.decision_list import read_list
-from arma.evaluation.judge import Bounds, judge_scene
-from arma.evaluation.rollouts import states_of
-from arma.evaluation.scenes import EvalBatch, EvalItem, listed_items
-from arma.evaluation.task import EvalTask
+from arma.evaluation.scenes import EvalBatch, EvalItem
+from arma.evaluation.task import EvalTask, benchmark_items
 from arma.labels.meta_action import META_ACTION_NAMES
 from arma.metrics.decision import DecisionFollowing
 
@@ -23,20 +20,16 @@ from arma.metrics.decision import DecisionFollowing
 class DecisionTask(EvalTask):
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
-        listed = [(c.scenario_id, c.target) for c in read_list(Path(str(ecfg.list)))]
-        return listed_items(cache, listed, ecfg.limit_scenes, f"eval.list={ecfg.list}")
+        return benchmark_items(cache, ecfg)
 
     def metric(self) -> DecisionFollowing:
         return DecisionFollowing()
 
     def evaluate(self, batch: EvalBatch, device: torch.device) -> list[dict[str, Any]]:
-        ctx, cfg = self.ctx, self.ctx.cfg
         result = self.futures(batch, "sampled", [item.target for item in batch.items], device)
-        bounds = Bounds(ctx.max_acc, ctx.max_yaw_rate, ctx.dt)
         records = []
-        for b, (item, scene, sample) in enumerate(zip(batch.items, batch.scenes, batch.samples, strict=True)):
-            verdict = judge_scene(scene, states_of(result, b), sample["agent_index"], sample["agent_sim"],
-                                  item.target, cfg.num_steps, bounds, ctx.label_cfg)
+        for b, item in enumerate(batch.items):
+            verdict = self.judge(result, batch, b)
             records.append({
                 "scenario_id": item.scenario_id, "target": META_ACTION_NAMES[item.target],
                 "samples": int(verdict.performed.shape[0]), "performed": int(verdict.performed.sum()),

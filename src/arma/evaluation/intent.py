@@ -13,11 +13,8 @@ import torch
 from torch import Tensor
 
 from arma.evaluation.config import EvalConfig
-from arma.evaluation.decision_list import read_list
-from arma.evaluation.judge import Bounds, judge_scene
-from arma.evaluation.rollouts import states_of
-from arma.evaluation.scenes import EvalBatch, EvalItem, listed_items, select, split_items
-from arma.evaluation.task import EvalTask, TaskContext
+from arma.evaluation.scenes import EvalBatch, EvalItem, select, split_items
+from arma.evaluation.task import EvalTask, TaskContext, benchmark_items
 from arma.labels.meta_action import MetaAction
 from arma.metrics.intent import IntentMetric, confusion, maneuver_end, returns_to_keep_lane
 from arma.models.checkpoint import TrainedNetworks
@@ -61,9 +58,7 @@ class IntentTask(EvalTask):
 
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
-        listed = [(c.scenario_id, c.target) for c in read_list(Path(str(ecfg.list))) if c.target in RETURN_CLASSES]
-        return split_items(cache, ecfg.limit_scenes, TEACHER) + \
-            listed_items(cache, listed, ecfg.limit_scenes, f"eval.list={ecfg.list}", RETURN)
+        return split_items(cache, ecfg.limit_scenes, TEACHER) + benchmark_items(cache, ecfg, RETURN_CLASSES, RETURN)
 
     def metric(self) -> IntentMetric:
         return IntentMetric()
@@ -95,13 +90,10 @@ class IntentTask(EvalTask):
         out = {}
         if frame_level:
             result = self.futures(batch, "sampled", [i.target for i in batch.items], device)
-        for b, (item, scene, sample) in enumerate(zip(batch.items, batch.scenes, batch.samples, strict=True)):
+        for b, item in enumerate(batch.items):
             record: dict[str, Any] = {"scenario_id": item.scenario_id, "part": RETURN, "finished": 0, "returned": 0}
             if frame_level:
-                verdict = judge_scene(scene, states_of(result, b), sample["agent_index"], sample["agent_sim"],
-                                      item.target, cfg.num_steps, Bounds(ctx.max_acc, ctx.max_yaw_rate, ctx.dt),
-                                      ctx.label_cfg)
-                end = maneuver_end(verdict.labels, item.target)
+                end = maneuver_end(self.judge(result, batch, b).labels, item.target)
                 back = returns_to_keep_lane(result.meta_actions[b, :, 0].cpu().numpy(), end, cfg.return_window)
                 record.update(finished=int((end >= 0).sum()), returned=int(back.sum()))
             out[item.key] = record

@@ -43,11 +43,23 @@ class EvalModule(L.LightningModule):
         """Left as it is: the task moves what the networks read (scenes stay numpy)."""
         return batch
 
-    def on_test_start(self) -> None:
-        self.scene_log = SceneLog(self.out, self.global_rank)
+    def feed_resumed(self) -> None:
+        """Feed the records of earlier runs to the metric (once, on rank 0: the sums then cover them)."""
         if self.global_rank == 0 and self.resumed:
             log.info("resuming: %d scenes already evaluated in %s", len(self.resumed), self.out)
             self.task.update(self.scores, self.resumed)
+
+    def summarise(self, scenes: float, busy_seconds: float) -> dict[str, Any]:
+        """metrics.json: the task's summary of the (synced) metric, the scenes of this run and earlier ones, and the
+        process-seconds per scene of this run."""
+        summary = self.task.summary(self.scores.compute())
+        summary.update(eval_scenes_this_run=int(scenes), eval_scenes_resumed=len(self.resumed),
+                       seconds_per_scene=busy_seconds / scenes if scenes else None)
+        return summary
+
+    def on_test_start(self) -> None:
+        self.scene_log = SceneLog(self.out, self.global_rank)
+        self.feed_resumed()
         self._t0 = time.perf_counter()
 
     def test_step(self, batch: EvalBatch, batch_idx: int) -> None:
@@ -61,19 +73,15 @@ class EvalModule(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         seconds = time.perf_counter() - self._t0
-        computed = self.scores.compute()  # synced across processes
         counts = torch.tensor([float(self._scenes), seconds], dtype=torch.float64)
         counts = self.trainer.strategy.reduce(counts, reduce_op="sum")
-        summary = self.task.summary(computed)
-        scenes, busy = float(counts[0]), float(counts[1])
-        summary.update(eval_scenes_this_run=int(scenes), eval_scenes_resumed=len(self.resumed),
-                       seconds_per_scene=busy / scenes if scenes else None)
-        self.summary = summary
+        self.summary = self.summarise(float(counts[0]), float(counts[1]))  # the metric syncs in compute()
         self.trainer.strategy.barrier()
         if self.global_rank == 0:
-            self._write(summary)
+            self.write(self.summary)
 
-    def _write(self, summary: dict[str, Any]) -> None:
+    def write(self, summary: dict[str, Any]) -> None:
+        """metrics.json, metrics.csv, per_scene.csv (all ranks' records), the loggers, the task's extra outputs."""
         records, torn = read_done(self.out)
         if torn:
             log.warning("%d torn per-scene lines (a killed write) were skipped", torn)
@@ -84,4 +92,4 @@ class EvalModule(L.LightningModule):
         for logger in self.loggers:
             logger.log_metrics({f"eval/{k}": v for k, v in scalars.items()}, step=0)
             logger.save()
-        self.task.finish(self.out, records)
+        self.task.finish(records)

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from arma.data.scene import HEADING, LENGTH, VX, VY, Scene, X, Y, Z
+from arma.labels.features import wrap_angle
+from arma.labels.labeler import frame_dt
 
 # RolloutResult / ModelBatch channels
 R_X, R_Y, R_THETA, R_V = range(4)
@@ -46,7 +48,7 @@ def constant_velocity_future(scene: Scene, rows: np.ndarray, steps: int) -> np.n
     """[len(rows), steps, 3] x, y, heading of scene rows held at their current velocity and heading."""
     t = scene.current_index
     now = scene.agent_state[rows, t].astype(np.float64)  # [A, 9]
-    dt = np.arange(1, steps + 1) * float(np.median(np.diff(scene.timestamps)))  # [S]
+    dt = np.arange(1, steps + 1) * frame_dt(scene)  # [S]
     xy = now[:, None, [X, Y]] + now[:, None, [VX, VY]] * dt[None, :, None]
     heading = np.broadcast_to(now[:, None, HEADING], xy.shape[:2])
     return np.concatenate((xy, heading[..., None]), axis=-1)
@@ -70,7 +72,7 @@ def submission_poses(scene: Scene, states: np.ndarray, agent_index: np.ndarray, 
     pose[:, from_rollout] = future[..., [R_X, R_Y, R_THETA]]
     missing = rows[~from_rollout]
     pose[:, ~from_rollout] = constant_velocity_future(scene, missing, steps)[None]
-    heading = np.remainder(pose[..., 2] + np.pi, 2 * np.pi) - np.pi
+    heading = wrap_angle(pose[..., 2])
     z = np.broadcast_to(scene.agent_state[rows, t, Z][None, :, None], heading.shape)
     as32 = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
     return ScenePoses(object_id=scene.agent_id[rows].astype(np.int64), x=as32(pose[..., 0]), y=as32(pose[..., 1]),
@@ -87,9 +89,9 @@ def scene_with_future(scene: Scene, rows: np.ndarray, pose: np.ndarray, speed: n
     valid = scene.agent_valid.copy()
     fut = slice(t + 1, t + 1 + steps)
     state[rows, fut, X], state[rows, fut, Y] = pose[..., 0], pose[..., 1]
-    state[rows, fut, HEADING] = np.remainder(pose[..., 2] + np.pi, 2 * np.pi) - np.pi
+    state[rows, fut, HEADING] = wrap_angle(pose[..., 2])
     if speed is None:
-        dt = float(np.median(np.diff(scene.timestamps)))
+        dt = frame_dt(scene)
         prev = np.concatenate((scene.agent_state[rows, t, None, X:Y + 1], pose[:, :-1, :2]), axis=1)
         speed = np.linalg.norm(pose[..., :2] - prev, axis=-1) / dt
     state[rows, fut, VX] = speed * np.cos(pose[..., 2])

@@ -18,12 +18,9 @@ from arma.evaluation.scenes import EvalBatch, EvalItem
 from arma.evaluation.task import EvalTask, TaskContext
 from arma.metrics.means import FieldMeans
 from arma.metrics.realism import buckets, score_scenario
-from arma.metrics.realism.config import METRIC_NAMES
+from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.utils.atomic import write_npz_atomic
 
-RATE_FIELDS = ("simulated_collision_rate", "simulated_offroad_rate", "simulated_traffic_light_violation_rate")
-SCENE_FIELDS = ("metametric", "average_displacement_error", "min_average_displacement_error",
-                *(f"{n}_likelihood" for n in METRIC_NAMES), *RATE_FIELDS)
 ROLLOUTS_DIR = "rollouts"
 SUBMISSION_DIR = "submission"
 
@@ -61,7 +58,7 @@ class RealismTask(EvalTask):
             self.metadata = submission_metadata(ctx.cfg.submission, count)
 
     def metric(self) -> FieldMeans:
-        return FieldMeans(SCENE_FIELDS)
+        return FieldMeans(SCENARIO_FIELDS)
 
     def evaluate(self, batch: EvalBatch, device: torch.device) -> list[dict[str, Any]]:
         cfg = self.ctx.cfg
@@ -86,7 +83,7 @@ class RealismTask(EvalTask):
 
     def update(self, metric: FieldMeans, records: Sequence[Mapping[str, Any]]) -> None:
         if records:
-            metric.update(torch.tensor([[float(r[k]) for k in SCENE_FIELDS] for r in records], dtype=torch.float64))
+            metric.update(torch.tensor([[float(r[k]) for k in SCENARIO_FIELDS] for r in records], dtype=torch.float64))
 
     def summary(self, computed: Mapping[str, Any]) -> dict[str, Any]:
         means = {k: float(v) for k, v in computed.items()}
@@ -94,7 +91,7 @@ class RealismTask(EvalTask):
         out["config"] = self.ctx.cfg.config
         return out
 
-    def finish(self, out: Path, records: Sequence[Mapping[str, Any]]) -> None:
+    def finish(self, records: Sequence[Mapping[str, Any]]) -> None:
         """Write the submission shards and the .tar.gz from the per-scene rollout files."""
         if self.metadata is None:
             return
@@ -102,5 +99,6 @@ class RealismTask(EvalTask):
         for r in sorted(records, key=lambda r: r["scenario_id"]):
             with np.load(self._rollouts_file(r["scenario_id"])) as z:
                 rollouts.append(Rollouts(r["scenario_id"], z["object_id"], z["x"], z["y"], z["z"], z["heading"]))
-        shards = write_submission(out / SUBMISSION_DIR / "arma", rollouts, self.metadata)
-        package_submission(shards, out / SUBMISSION_DIR / "submission.tar.gz")
+        folder = self.ctx.out / SUBMISSION_DIR
+        shards = write_submission(folder / "arma", rollouts, self.metadata)
+        package_submission(shards, folder / "submission.tar.gz")

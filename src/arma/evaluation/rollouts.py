@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from arma.evaluation.generate import check_frames
+from arma.evaluation.generate import FOUNDATION, check_frames
 from arma.models.checkpoint import TrainedNetworks
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn
 from arma.rollout.buffers import simulated_agents
@@ -20,7 +20,6 @@ from arma.rollout.plan import MetaPlan, build_plan
 from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch
 
-FOUNDATION = "foundation"
 LOG_REPLAY = "log"
 
 
@@ -70,9 +69,7 @@ def batch_plan(batch: TrainBatch, nets: TrainedNetworks, policy: Policy, ego: st
 
 
 def run_batch(policy: Policy, batch: TrainBatch, plan: MetaPlan, seed: int, device: torch.device) -> RolloutResult:
-    move = lambda t: None if t is None else t.to(device)  # noqa: E731
-    plan = MetaPlan(source=move(plan.source), meta=move(plan.meta), forced=move(plan.forced))
-    return policy.run(batch.inputs.to(device), plan, batch_generator(seed, batch.scenario_id, device))
+    return policy.run(batch.inputs.to(device), plan.to(device), batch_generator(seed, batch.scenario_id, device))
 
 
 def log_replay(batch: TrainBatch, num_rollouts: int, num_steps: int) -> RolloutResult:

@@ -17,6 +17,7 @@ from arma.evaluation.decision import DecisionTask
 from arma.evaluation.decision_list import build_list, write_list
 from arma.evaluation.generate import step_function, warn_other_data
 from arma.evaluation.intent import IntentTask
+from arma.evaluation.judge import Bounds
 from arma.evaluation.module import EvalModule
 from arma.evaluation.realism import RealismTask
 from arma.evaluation.results import check_identity, read_done
@@ -44,8 +45,9 @@ def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
     tokens = tokens_config(cfg.tokens)
     return TaskContext(cfg=ecfg, nets=nets, step_fn=None if nets is None else step_function(cfg, nets),
                        label_cfg=OmegaConf.to_container(cfg.labels, resolve=True), seed=int(cfg.seed),
-                       max_acc=float(max(abs(v) for v in tokens.vocab.acc_range)),
-                       max_yaw_rate=float(max(abs(v) for v in tokens.vocab.yaw_range)), dt=float(tokens.dt),
+                       bounds=Bounds(max_acc=float(max(abs(v) for v in tokens.vocab.acc_range)),
+                                     max_yaw_rate=float(max(abs(v) for v in tokens.vocab.yaw_range)),
+                                     dt=float(tokens.dt)),
                        out=out)
 
 
@@ -80,27 +82,23 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     cls = TASKS[ecfg.name]
     task = cls(ctx, cls.scenes(prepared_cache(cfg, ecfg.split), ecfg))
     out.mkdir(parents=True, exist_ok=True)
-    check_identity(out, run_identity(cfg, ctx))
+    identity = run_identity(cfg, ctx)
+    check_identity(out, identity)
     (out / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     resumed, _ = read_done(out)
     wanted = {item.key for item in task.items}
     resumed = [r for r in resumed if r["key"] in wanted]
     module = EvalModule(task, out, ecfg.batch_size, resumed)
     loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None and "_target_" in c]
+    for logger in loggers:  # what tables.py needs to tell a wandb run apart: the config and what was evaluated
+        logger.log_hyperparams({"config": {**OmegaConf.to_container(cfg, resolve=True), "eval_identity": identity}})
     trainer: L.Trainer = instantiate(cfg.trainer, logger=loggers, callbacks=[CpuThreads()])
     log.info("eval=%s: %d scenes (%d already done), %s", ecfg.name, len(task.items), len(resumed),
              dataclasses.asdict(ecfg))
     if module.todo:
         trainer.test(module)
-    else:
-        module.summary = _summary_without_work(module)
+    else:  # every scene was done by an earlier run: the summary from their records
+        module.feed_resumed()
+        module.summary = module.summarise(0.0, 0.0)
+        module.write(module.summary)
     return module.summary
-
-
-def _summary_without_work(module: EvalModule) -> dict[str, Any]:
-    """Every scene was done by an earlier run: recompute the summary from the records."""
-    module.task.update(module.scores, module.resumed)
-    summary = module.task.summary(module.scores.compute())
-    summary.update(eval_scenes_this_run=0, eval_scenes_resumed=len(module.resumed), seconds_per_scene=None)
-    module._write(summary)
-    return summary

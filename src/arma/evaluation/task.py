@@ -3,7 +3,7 @@ those records feed (records are plain JSON, so a resumed run feeds the earlier o
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,8 +12,10 @@ import torch
 from torchmetrics import Metric
 
 from arma.evaluation.config import EvalConfig
-from arma.evaluation.rollouts import Sampling, sample_futures
-from arma.evaluation.scenes import EvalBatch, EvalItem, split_items
+from arma.evaluation.decision_list import read_list
+from arma.evaluation.judge import Bounds, Judgement, judge_scene
+from arma.evaluation.rollouts import Sampling, sample_futures, states_of
+from arma.evaluation.scenes import EvalBatch, EvalItem, listed_items, split_items
 from arma.models.checkpoint import TrainedNetworks
 from arma.rollout import RolloutResult, StepFn
 
@@ -27,9 +29,7 @@ class TaskContext:
     step_fn: StepFn | None
     label_cfg: Mapping[str, Any]
     seed: int
-    max_acc: float
-    max_yaw_rate: float
-    dt: float
+    bounds: Bounds  # the token grid's kinematic range, for the judge
     out: Path  # the run directory
 
 
@@ -48,6 +48,12 @@ class EvalTask:
                 device: torch.device) -> RolloutResult:
         """The batch's sampled futures (or the replayed log)."""
         return sample_futures(self.ctx.nets, self.ctx.step_fn, batch.batch, self.sampling(ego), targets, device)
+
+    def judge(self, result: RolloutResult, batch: EvalBatch, b: int) -> Judgement:
+        """The labeler's verdict on the ego's samples of scene ``b`` against its item's target."""
+        sample = batch.samples[b]
+        return judge_scene(batch.scenes[b], states_of(result, b), sample["agent_index"], sample["agent_sim"],
+                           batch.items[b].target, self.ctx.cfg.num_steps, self.ctx.bounds, self.ctx.label_cfg)
 
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
@@ -69,8 +75,16 @@ class EvalTask:
         """metrics.json content from the metric's (synced) compute()."""
         return {k: _plain(v) for k, v in computed.items()}
 
-    def finish(self, out: Any, records: Sequence[Mapping[str, Any]]) -> None:
+    def finish(self, records: Sequence[Mapping[str, Any]]) -> None:
         """Extra outputs on rank 0 after all ranks finished (e.g. a submission)."""
+
+
+def benchmark_items(cache: Path, ecfg: EvalConfig, classes: Collection[int] | None = None,
+                    part: str = "") -> list[EvalItem]:
+    """The scenes of the benchmark list ``eval.list`` (those of ``classes`` only, when given), as items of ``part``."""
+    listed = [(c.scenario_id, c.target) for c in read_list(Path(str(ecfg.list)))
+              if classes is None or c.target in classes]
+    return listed_items(cache, listed, ecfg.limit_scenes, f"eval.list={ecfg.list}", part)
 
 
 def _plain(value: Any) -> Any:

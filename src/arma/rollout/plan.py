@@ -40,6 +40,11 @@ class MetaPlan:
     meta: Tensor | None
     forced: Tensor | None
 
+    def to(self, device: torch.device | str) -> MetaPlan:
+        """A copy with every tensor on ``device``."""
+        move = lambda t: None if t is None else t.to(device)  # noqa: E731
+        return MetaPlan(source=move(self.source), meta=move(self.meta), forced=move(self.forced))
+
 
 def parse_action(value: str | int, key: str) -> int:
     """A meta-action name (``left_lane_change``) or code -> code; unknown values fail naming ``key``."""

@@ -28,6 +28,11 @@ from arma.metrics.realism.map_features import distance_to_road_edge, road_edge_s
 from arma.metrics.realism.traffic_light import red_light_violation
 
 KINEMATIC = BUCKETS["kinematic_metrics"]
+RATE_FIELDS = ("simulated_collision_rate", "simulated_offroad_rate", "simulated_traffic_light_violation_rate")
+# The official per-scenario fields (score_features returns these, then the BUCKET_FIELDS derived from them).
+SCENARIO_FIELDS = ("metametric", "average_displacement_error", "min_average_displacement_error",
+                   *(f"{n}_likelihood" for n in METRIC_NAMES), *RATE_FIELDS)
+BUCKET_FIELDS = ("realism_meta_metric", *BUCKETS, "min_ade")
 
 
 @dataclass
@@ -134,9 +139,10 @@ def _rates(f: Features) -> dict[str, float]:
     """Fractions of (rollout, evaluated object) pairs that ever collide, go off-road, run a red light."""
     valid = f.log_valid[:, f.current_index + 1:]  # [E, 80]
     red_valid = valid if f.quirks.red_light_rate_all_types else valid & f.is_vehicle[:, None]
-    return {"simulated_collision_rate": _rate(f.distance_to_nearest_object < 0, valid),
-            "simulated_offroad_rate": _rate(f.distance_to_road_edge > 0, valid),
-            "simulated_traffic_light_violation_rate": _rate(f.traffic_light_violation, red_valid)}
+    collision, offroad, red_light = RATE_FIELDS
+    return {collision: _rate(f.distance_to_nearest_object < 0, valid),
+            offroad: _rate(f.distance_to_road_edge > 0, valid),
+            red_light: _rate(f.traffic_light_violation, red_valid)}
 
 
 def _rate(per_step: Tensor, valid: Tensor) -> float:
@@ -197,7 +203,6 @@ def aggregate(per_scene: list[dict[str, float]], config: str | MetricsConfig = "
     """Dataset-level scores: the plain mean of every field over scenarios (as the official), buckets from the means."""
     if not per_scene:
         raise ValueError("aggregate needs at least one scenario")
-    names = [k for k in per_scene[0] if k not in ("realism_meta_metric", "kinematic_metrics", "interactive_metrics",
-                                                  "map_based_metrics", "min_ade")]
+    names = [k for k in per_scene[0] if k not in BUCKET_FIELDS]
     mean = {k: float(np.mean([m[k] for m in per_scene])) for k in names}
     return {**mean, **buckets(mean, config)}
