@@ -1,6 +1,7 @@
 # python generate.py ckpt=<run>/checkpoints/last.ckpt [scene=val/3] \
 #   ['inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 40}]'] [num_rollouts=8] [data=sumo_tiny]
-# Writes rollouts.npz and rollouts.png to ${paths.log_dir}/generate/runs/<time> (hydra.run.dir=... to choose).
+# Writes rollouts.npz and rollouts.png to ${paths.log_dir}/generate/runs/<time> (hydra.run.dir=... to choose),
+# with viewer=true also viewer.html.
 # data / tokens / labels / preprocess pick the preprocessing cache as in train.yaml, so the same overrides work.
 defaults:
   - _self_
@@ -27,6 +28,10 @@ num_steps: 80              # generated frames after the current one
 ego: sampled
 others: foundation
 seed: 0
+# true: also write viewer.html, one self-contained page (no server, no network) to step through the rollouts frame
+# by frame, with the judge's verdict on the ego per sample; with injections it shows them next to the same rollouts
+# without the injections (same seed), which it saves as rollouts_sampled.npz.
+viewer: false
 sampling:
   temperature: 1.0         # 0 = greedy
   top_k: 0                 # 0 = all classes

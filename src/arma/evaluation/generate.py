@@ -1,5 +1,7 @@
 """`python generate.py ckpt=<run>/checkpoints/last.ckpt scene=val/3 'inject=[{agent: ego, frame: 10, ...}]'`:
-R rollouts of one cached scene under a meta-action plan, saved as ``rollouts.npz`` and drawn as ``rollouts.png``.
+R rollouts of one cached scene under a meta-action plan, saved as ``rollouts.npz`` and drawn as ``rollouts.png``;
+``viewer=true`` adds ``viewer.html`` (with injections next to the same rollouts without them, ``rollouts_sampled.npz``,
+and the judge's verdict on the ego per sample).
 
 Every checkpoint kind works: a foundation generates without meta-actions (and refuses injections), the meta-action
 kinds sample, replay (``log``) or take injected meta-actions, the regression baseline samples its commands.
@@ -8,6 +10,7 @@ Bad values fail before any rollout with a message naming the key.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from collections.abc import Mapping
@@ -20,8 +23,9 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from arma.data.scene import Scene
+from arma.evaluation.judge import Bounds, Judgement, judge_scene
 from arma.kinematics import ActionVocab, tokens_config
-from arma.labels.meta_action import META_ACTION_NAMES
+from arma.labels.meta_action import META_ACTION_NAMES, MetaAction
 from arma.models.checkpoint import TrainedNetworks, load_trained
 from arma.models.fast import configure_speed
 from arma.preprocess.cache import load_sample, prepared_cache, sample_files
@@ -32,11 +36,14 @@ from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
 from arma.utils.atomic import write_npz_atomic
 from arma.viz.rollouts import render_rollouts
+from arma.viz.viewer import RolloutSet, write_viewer
 
 log = logging.getLogger(__name__)
 
 NPZ_NAME = "rollouts.npz"
 PNG_NAME = "rollouts.png"
+SAMPLED_NPZ_NAME = "rollouts_sampled.npz"  # viewer=true with injections: the same rollouts without them
+VIEWER_NAME = "viewer.html"
 FOUNDATION = "foundation"
 
 
@@ -56,12 +63,15 @@ class GenerateOptions:
     seed: int
     sampling: SamplingConfig
     device: torch.device
+    viewer: bool = False
 
 
 @dataclass(frozen=True)
 class GenerateOutput:
     npz: Path
     png: Path
+    viewer: Path | None = None
+    sampled_npz: Path | None = None
 
 
 def _positive_int(value: Any, key: str, minimum: int = 1) -> int:
@@ -119,12 +129,15 @@ def parse_options(cfg: DictConfig) -> GenerateOptions:
     seed = cfg.seed
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ValueError(f"seed={seed!r}: must be an integer")
+    viewer = cfg.get("viewer", False)
+    if not isinstance(viewer, bool):
+        raise ValueError(f"viewer={viewer!r}: must be true or false")
     return GenerateOptions(
         ckpt=Path(str(cfg.ckpt)), split=split, scene=ref, inject=inject, injections=parse_injections(inject),
         num_rollouts=_positive_int(cfg.num_rollouts, "num_rollouts"),
         num_steps=_positive_int(cfg.num_steps, "num_steps"),
         ego=_source(cfg.ego, "ego"), others=_source(cfg.others, "others"), seed=seed,
-        sampling=_sampling(cfg.sampling), device=parse_device(cfg.device))
+        sampling=_sampling(cfg.sampling), device=parse_device(cfg.device), viewer=viewer)
 
 
 def split_cache(cfg: DictConfig, split: str) -> Path:
@@ -214,8 +227,7 @@ def make_plan(batch: TrainBatch, agent_id: np.ndarray, options: GenerateOptions,
     plan = build_plan(batch.meta_action, batch.long_label, simulated, batch.ego_index,
                       torch.from_numpy(agent_id.astype(np.int64))[None], batch.current_index, options.num_steps,
                       horizon, ego=sources[0], others=sources[1], injections=options.injections)
-    move = lambda t: None if t is None else t.to(options.device)  # noqa: E731
-    return MetaPlan(source=move(plan.source), meta=move(plan.meta), forced=move(plan.forced))
+    return plan.to(options.device)
 
 
 def rollout_arrays(result: RolloutResult, plan: MetaPlan, batch: TrainBatch, sample: Mapping[str, np.ndarray],
@@ -246,6 +258,15 @@ def rollout_arrays(result: RolloutResult, plan: MetaPlan, batch: TrainBatch, sam
     }
 
 
+def generate_arrays(policy: Policy, batch: TrainBatch, sample: Mapping[str, np.ndarray], options: GenerateOptions,
+                    nets: TrainedNetworks, sources: tuple[str, str]) -> dict[str, np.ndarray]:
+    """One seeded run of the scene under the plan of ``options``: the contents of rollouts.npz."""
+    plan = make_plan(batch, sample["agent_id"], options, sources, policy.horizon)
+    generator = torch.Generator(device=options.device).manual_seed(options.seed)
+    result = policy.run(batch.inputs.to(options.device), plan, generator)
+    return rollout_arrays(result, plan, batch, sample, options, nets, sources)
+
+
 def _title(scenario_id: str, nets: TrainedNetworks, options: GenerateOptions) -> str:
     injected = "; ".join(f"{inj.agent} {META_ACTION_NAMES[inj.action]} frames {inj.frame}..{inj.frame + inj.frames - 1}"
                          for inj in options.injections)
@@ -253,8 +274,82 @@ def _title(scenario_id: str, nets: TrainedNetworks, options: GenerateOptions) ->
             + (f"\ninjected: {injected}" if injected else ""))
 
 
+def token_bounds(cfg: DictConfig) -> Bounds:
+    """The kinematic range of the ``cfg.tokens`` grid (the judge's feasibility bounds)."""
+    tokens = tokens_config(cfg.tokens)
+    return Bounds(max_acc=float(max(abs(v) for v in tokens.vocab.acc_range)),
+                  max_yaw_rate=float(max(abs(v) for v in tokens.vocab.yaw_range)), dt=float(tokens.dt))
+
+
+def scene_upto(scene: Scene, frames: int) -> Scene:
+    """The first ``frames`` frames of ``scene``, so that a rollout shorter than the log is judged without the log
+    after it."""
+    return dataclasses.replace(scene, timestamps=scene.timestamps[:frames], agent_state=scene.agent_state[:, :frames],
+                               agent_valid=scene.agent_valid[:, :frames], signal_state=scene.signal_state[:frames])
+
+
+def ego_target(arrays: Mapping[str, np.ndarray]) -> int | None:
+    """The first meta-action injected on the ego (in step order) of rollouts.npz contents, None without one."""
+    forced = arrays["injected_action"][int(arrays["ego_index"])]  # [S]
+    return int(forced[forced >= 0][0]) if (forced >= 0).any() else None
+
+
+def label_runs(labels: np.ndarray, first_frame: int) -> str:
+    """``keep_lane 11-18, left_lane_change 19-30``: the classes of one sample's labels [S], labels[0] at
+    ``first_frame``."""
+    names = {int(c): c.name.lower() for c in MetaAction}
+    runs, start = [], 0
+    for k in range(1, labels.shape[0] + 1):
+        if k == labels.shape[0] or labels[k] != labels[start]:
+            runs.append(f"{names[int(labels[start])]} {first_frame + start}-{first_frame + k - 1}")
+            start = k
+    return ", ".join(runs)
+
+
+def ego_verdicts(judgement: Judgement, target: int | None, first_frame: int) -> list[dict[str, Any]]:
+    """The judge's verdict on the ego per sample: against ``target`` (performed, reasonable, other maneuver) when
+    there is one, and always collision, off-road, feasibility and the labeler's classes of the generated future
+    (its first frame ``first_frame``)."""
+    verdicts = []
+    for r in range(judgement.labels.shape[0]):
+        verdict: dict[str, Any] = {}
+        if target is not None:
+            verdict.update(target=META_ACTION_NAMES[target], performed=bool(judgement.performed[r]),
+                           reasonable=bool(judgement.reasonable[r]),
+                           other_maneuver=bool(judgement.other_maneuver[r]))
+        verdict.update(collision=bool(judgement.collision[r]), offroad=bool(judgement.offroad[r]),
+                       feasible=bool(judgement.feasible[r]), labels=label_runs(judgement.labels[r], first_frame))
+        verdicts.append(verdict)
+    return verdicts
+
+
+def judge_rollouts(cfg: DictConfig, scene: Scene, arrays: Mapping[str, np.ndarray], target: int | None) -> Judgement:
+    """The judge on the ego's samples of rollouts.npz contents (without a target, performed and other_maneuver are
+    those of keep lane and mean nothing)."""
+    steps, current = arrays["meta_actions"].shape[2], int(arrays["current_index"])
+    return judge_scene(scene_upto(scene, current + 1 + steps), arrays["states"], arrays["agent_index"],
+                       arrays["simulated"], int(MetaAction.KEEP_LANE) if target is None else target, steps,
+                       token_bounds(cfg), OmegaConf.to_container(cfg.labels, resolve=True))
+
+
+def write_rollout_viewer(cfg: DictConfig, scene: Scene, runs: Mapping[str, Mapping[str, np.ndarray]], out: Path,
+                         title: str) -> Path:
+    """viewer.html of named rollouts.npz contents (same scene, agents and frames) over ``scene``, with the ego's
+    verdict per sample against the meta-action injected on it in any of them."""
+    targets = [t for t in map(ego_target, runs.values()) if t is not None]
+    target = targets[0] if targets else None
+    sets = []
+    for name, arrays in runs.items():
+        current = int(arrays["current_index"])
+        verdicts = ego_verdicts(judge_rollouts(cfg, scene, arrays, target), target, current + 1)
+        sets.append(RolloutSet.from_steps(name, arrays["states"], arrays["valid"], arrays["meta_actions"],
+                                          arrays["injected_action"] >= 0, current, verdicts))
+    return write_viewer(scene, next(iter(runs.values()))["agent_index"], sets, out, title)
+
+
 def run_generate(cfg: DictConfig) -> GenerateOutput:
-    """Generate rollouts of ``cfg.scene`` with ``cfg.ckpt``; write rollouts.npz and rollouts.png to the run dir."""
+    """Generate rollouts of ``cfg.scene`` with ``cfg.ckpt``; write rollouts.npz and rollouts.png to the run dir, with
+    ``viewer=true`` also viewer.html (and, with injections, rollouts_sampled.npz: the same run without them)."""
     options = parse_options(cfg)
     configure_speed(cfg.get("speed"))
     sample_path = find_sample(split_cache(cfg, options.split), options.scene, str(cfg.scene))
@@ -268,16 +363,26 @@ def run_generate(cfg: DictConfig) -> GenerateOutput:
     policy = Policy(nets, step_function(cfg, nets), RolloutConfig(
         num_rollouts=options.num_rollouts, num_steps=options.num_steps, current_index=batch.current_index,
         sampling=options.sampling))
-    plan = make_plan(batch, sample["agent_id"], options, sources, policy.horizon)
-    generator = torch.Generator(device=options.device).manual_seed(options.seed)
-    result = policy.run(batch.inputs.to(options.device), plan, generator)
-    arrays = rollout_arrays(result, plan, batch, sample, options, nets, sources)
+    arrays = generate_arrays(policy, batch, sample, options, nets, sources)
     out = Path(cfg.paths.output_dir)
     npz = out / NPZ_NAME
     write_npz_atomic(npz, arrays)
+    title = _title(scene.scenario_id, nets, options)
     png = render_rollouts(scene, arrays["states"], arrays["valid"], arrays["meta_actions"],
                           arrays["injected_action"] >= 0, arrays["agent_index"], batch.current_index,
-                          out / PNG_NAME, _title(scene.scenario_id, nets, options))
+                          out / PNG_NAME, title)
     log.info("rollouts: %s", npz)
     log.info("picture: %s", png)
-    return GenerateOutput(npz=npz, png=png)
+    if not options.viewer:
+        return GenerateOutput(npz=npz, png=png)
+    runs, sampled_npz = {"sampled": arrays}, None
+    if options.injections:
+        sampled = generate_arrays(policy, batch, sample, dataclasses.replace(options, inject=[], injections=[]), nets,
+                                  sources)
+        sampled_npz = out / SAMPLED_NPZ_NAME
+        write_npz_atomic(sampled_npz, sampled)
+        runs = {"injected": arrays, "sampled": sampled}
+        log.info("rollouts without the injections: %s", sampled_npz)
+    viewer = write_rollout_viewer(cfg, scene, runs, out / VIEWER_NAME, title)
+    log.info("viewer: %s", viewer)
+    return GenerateOutput(npz=npz, png=png, viewer=viewer, sampled_npz=sampled_npz)
