@@ -161,6 +161,7 @@ def test_wandb_logger_runs_offline(sumo_tiny_root: Path, tmp_path: Path) -> None
     assert logged.summary["val/token_acc"] == pytest.approx(fit["val/token_acc"])
     assert logged.config["config"]["stage"]["name"] == "foundation"
     assert logged.config["config"]["model"]["d_model"] == 16 and logged.config["config"]["data"]["name"] == "sumo_tiny"
+    assert logged.exit_code == 0
     assert (run / "csv" / "metrics.csv").is_file()
     corrupt = tmp_path / "corrupt.wandb"
     data = bytearray(files[0].read_bytes())
@@ -168,6 +169,27 @@ def test_wandb_logger_runs_offline(sumo_tiny_root: Path, tmp_path: Path) -> None
     corrupt.write_bytes(bytes(data))
     with pytest.raises(ValueError, match="corrupt record at byte 7"):
         read_offline_run(corrupt)
+
+
+def test_wandb_offline_run_under_ddp(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """Under ddp_fork rank 0's run (started in a worker process) is finished: one run file, read back complete."""
+    from arma.utils.wandb_offline import read_offline_run
+
+    run = tmp_path / "wandb_ddp"
+    _train(sumo_tiny_root, run, "trainer=ddp_cpu", "logger=wandb", "seed=3", "trainer.limit_train_batches=2",
+           "trainer.limit_val_batches=1", "trainer.log_every_n_steps=1")
+    files = list((run / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(files) == 1  # rank 0 only
+    logged = read_offline_run(files[0])
+    fit = json.loads((run / "metrics.json").read_text())["fit"]
+    assert [row["val/loss"] for row in logged.history if "val/loss" in row] == [pytest.approx(fit["val/loss"])]
+    assert len([row for row in logged.history if "train/loss" in row]) == 2  # one per step
+    assert logged.summary["val/token_acc"] == pytest.approx(fit["val/token_acc"])
+    config = logged.config["config"]
+    assert config["stage"]["name"] == "foundation" and config["model"]["d_model"] == 16
+    assert config["data"]["name"] == "sumo_tiny" and config["seed"] == 3
+    assert config["hydra"]["job"] == "train" and "trainer=ddp_cpu" in config["hydra"]["overrides"]
+    assert logged.exit_code == 0
 
 
 def test_bad_model_config_fails_naming_the_key(sumo_tiny_root: Path, tmp_path: Path) -> None:

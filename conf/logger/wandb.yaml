@@ -2,9 +2,9 @@
 defaults:
   - csv
 wandb:
-  _target_: lightning.pytorch.loggers.WandbLogger
+  _target_: arma.training.loggers.WandbLogger
   offline: true
   project: arma
-  name: ${task_name}-${stage.name}
+  name: ${task_name}-${oc.select:stage.name,${oc.select:eval.name,run}}  # train-<stage>, evaluate-<eval>
   save_dir: ${paths.output_dir}
   log_model: false

@@ -23,11 +23,13 @@ FULL, FIRST, MIDDLE, LAST = 1, 2, 3, 4
 
 @dataclass
 class OfflineRun:
-    """What a wandb run logged: one dict per history step, the last summary values, the config."""
+    """What a wandb run logged: one dict per history step, the last summary values, the config, and the exit code
+    of a finished run (None: the run was never finished)."""
 
     history: list[dict[str, Any]] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
     config: dict[str, Any] = field(default_factory=dict)
+    exit_code: int | None = None
 
 
 def iter_payloads(path: str | Path) -> list[bytes]:
@@ -61,7 +63,7 @@ def _items(items: Any) -> dict[str, Any]:
 
 
 def read_offline_run(path: str | Path) -> OfflineRun:
-    """History, summary and config of one offline run file."""
+    """History, summary, config and exit code of one offline run file."""
     from wandb.proto import wandb_internal_pb2
 
     run = OfflineRun()
@@ -75,4 +77,6 @@ def read_offline_run(path: str | Path) -> OfflineRun:
             run.summary.update(_items(record.summary.update))
         elif kind == "config":
             run.config.update(_items(record.config.update))
+        elif kind == "exit":
+            run.exit_code = record.exit.exit_code
     return run

@@ -1,0 +1,84 @@
+"""Loggers of the runs: Lightning's WandbLogger with its run finished by the process that started it."""
+
+from __future__ import annotations
+
+import multiprocessing.util
+import os
+import signal
+import threading
+from types import FrameType
+from typing import Any
+
+from lightning.pytorch import loggers
+
+
+class WandbLogger(loggers.WandbLogger):
+    """Lightning's ``WandbLogger`` whose run is finished by the process that started it.
+
+    Under ``ddp_fork`` the loggers are built in the Hydra job's process and rank 0 starts the wandb run in a forked
+    worker, which exits through ``os._exit`` at the end of the Trainer call: wandb's atexit hook never runs, the
+    run is never finished and its offline file keeps only its header. Here a run started in a worker is finished
+    when the Trainer call ends (:meth:`finalize`) or, should the worker end early (an exception, or the launcher's
+    SIGTERM once another rank failed), when it exits (multiprocessing's exit finalizers), marked failed. A run
+    started in the logger's own process stays open across fit and test: the job finishes it (``wandb.finish()``),
+    or :meth:`finalize` does on a failure. (Under ``ddp_spawn`` Lightning starts the run in that process and the
+    workers attach to it; they leave it alone.)
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._owner_pid = os.getpid()
+        self._worker_run = False  # this worker process started the run (and must finish it)
+        self._exit_hook: multiprocessing.util.Finalize | None = None
+
+    @property
+    def in_worker(self) -> bool:
+        """Whether this process is a copy of the one that built the logger (a DDP worker)."""
+        return os.getpid() != self._owner_pid
+
+    @property
+    def experiment(self) -> Any:
+        """The wandb run (rank zero; a dummy elsewhere), started or attached to on first use."""
+        starting = self._experiment is None and getattr(self, "_attach_id", None) is None
+        run = super().experiment
+        if starting and self._experiment is not None and self.in_worker:
+            self._watch_worker_run()
+        return run
+
+    def _watch_worker_run(self) -> None:
+        """Make sure a run this worker started gets finished: at the worker's exit (also after an exception), and
+        on a SIGTERM nothing else handles (torch's launcher terminates the ranks still alive once one fails)."""
+        self._worker_run = True
+        self._exit_hook = multiprocessing.util.Finalize(None, self._finish, args=(1,), exitpriority=100)
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, self._on_sigterm)
+
+    def _on_sigterm(self, signum: int, frame: FrameType | None) -> None:
+        """Exit through ``SystemExit``, so the exit finalizer finishes the run; a no-op where Lightning's own
+        handler (which chains this one during a Trainer call) is in charge."""
+        if signal.getsignal(signal.SIGTERM) == self._on_sigterm:
+            raise SystemExit(128 + signum)
+
+    def finalize(self, status: str) -> None:
+        """End of a Trainer call: also finish the run where a worker started it, or where the call failed."""
+        super().finalize(status)
+        if self._worker_run or (status != "success" and not self.in_worker):
+            self._finish(0 if status == "success" else 1)
+
+    def _finish(self, exit_code: int) -> None:
+        """Finish the run; in a worker with SIGTERM ignored meanwhile (torch's launcher gives a terminated rank
+        30 s before SIGKILL)."""
+        if self._exit_hook is not None:
+            self._exit_hook.cancel()
+            self._exit_hook = None
+        if self._experiment is None:
+            return
+        guard = self._worker_run and threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, signal.SIG_IGN) if guard else None
+        try:
+            self._experiment.finish(exit_code=exit_code)
+            self._experiment = None
+            self._worker_run = False
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, signal.SIG_DFL if previous == self._on_sigterm else previous)
