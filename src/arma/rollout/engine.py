@@ -61,6 +61,9 @@ class RolloutResult:
     tokens: Tensor  # [B, R, N, S] long, -1 for agents not simulated
     meta_actions: Tensor  # [B, R, N, S] long, c_t fed at each generated step (-1 = none)
     logits: Tensor | None  # [B, R, N, S, d_a] when keep_logits
+    # [B, R, N, S_m, d_c] predictor logits of every step it ran, when keep_logits (S_m = S at meta_horizon=frame,
+    # 1 at interval); None when no agent samples its meta-action
+    meta_logits: Tensor | None = None
 
 
 @dataclass
@@ -113,14 +116,15 @@ class RolloutEngine:
         modules = [m for m in (self.foundation, self.predictor, self.injector) if m is not None]
         tokens: list[Tensor] = []
         logits: list[Tensor] = []
+        meta_logits: list[Tensor] | None = [] if cfg.keep_logits else None
         with _eval_mode(modules):
             caches = None if cfg.full_recompute else self._new_caches(batch, buf)
             for frame in range(cfg.current_index, cfg.current_index + cfg.num_steps):
-                step_logits = self._step(buf, frame, caches, generator)
+                step_logits = self._step(buf, frame, caches, generator, meta_logits)
                 tokens.append(self._advance(buf, frame, step_logits, generator))
                 if cfg.keep_logits:
                     logits.append(step_logits)
-        return self._result(batch.agent_state.shape[0], buf, tokens, logits)
+        return self._result(batch.agent_state.shape[0], buf, tokens, logits, meta_logits)
 
     def _check_sources(self, source: Tensor, forced: Tensor) -> None:
         """Fail early when a meta-action source has no module to serve it."""
@@ -145,9 +149,10 @@ class RolloutEngine:
         meta = self.predictor.new_cache(rows, agents, like) if self._caches_predictor(buf) else None
         return _Caches(map_ctx=map_ctx, history=self.foundation.new_cache(rows, agents, like), meta=meta)
 
-    def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None,
-              generator: torch.Generator | None) -> Tensor:
-        """Token logits of ``frame`` [B*R, N, d_a]; samples c_frame first for PREDICTED agents."""
+    def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None, generator: torch.Generator | None,
+              kept_meta: list[Tensor] | None = None) -> Tensor:
+        """Token logits of ``frame`` [B*R, N, d_a]; samples c_frame first for PREDICTED agents (their logits
+        [B*R, N, d_c] appended to ``kept_meta`` when given)."""
         incremental = caches is not None and frame > self.cfg.current_index
         first = frame if incremental else 0
         work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
@@ -155,6 +160,8 @@ class RolloutEngine:
         keys = buf.batch.agent_keys()[:, :, first:frame + 1]  # [B*R, N, F]
         if self._uses_predictor(buf) and (self.cfg.meta_horizon == "frame" or frame == self.cfg.current_index):
             meta_logits = self._meta_logits(buf, env, keys, frame, caches, incremental)
+            if kept_meta is not None:
+                kept_meta.append(meta_logits)
             self._sample_meta(buf, frame, meta_logits, generator)
         elif self._uses_predictor(buf):
             self._hold_meta(buf, frame)
@@ -192,8 +199,8 @@ class RolloutEngine:
         state[:, :, frame + 1] = torch.where(buf.simulated[..., None], nxt.to(state.dtype), state[:, :, frame + 1])
         return torch.where(buf.simulated, tokens, torch.full_like(tokens, -1))
 
-    def _result(self, scenes: int, buf: RolloutBuffers, tokens: list[Tensor],
-                logits: list[Tensor]) -> RolloutResult:
+    def _result(self, scenes: int, buf: RolloutBuffers, tokens: list[Tensor], logits: list[Tensor],
+                meta_logits: list[Tensor] | None = None) -> RolloutResult:
         """Stack the steps and split B*R into [B, R]."""
         split = (scenes, self.cfg.num_rollouts)
         start = self.cfg.current_index
@@ -202,4 +209,5 @@ class RolloutEngine:
                              valid=buf.batch.agent_valid.unflatten(0, split),
                              tokens=torch.stack(tokens, dim=2).unflatten(0, split),
                              meta_actions=buf.meta[:, :, start:start + self.cfg.num_steps].unflatten(0, split),
-                             logits=kept)
+                             logits=kept,
+                             meta_logits=torch.stack(meta_logits, dim=2).unflatten(0, split) if meta_logits else None)
