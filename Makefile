@@ -6,7 +6,11 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test venv bench lint clean-venv
+PROFILE ?= cpu
+DEMO := outputs/paper/demo
+DEMO_INJECT := 'inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 30}]'
+
+.PHONY: demo paper data test venv bench lint clean-venv
 
 venv: $(STAMP)
 
@@ -16,10 +20,25 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
+# The short chain: a small SUMO dataset, a short foundation + meta training, one decision evaluation, the tables,
+# and injected vs sampled rollouts of one scene (picture and HTML viewer).
 demo: $(STAMP)
+	$(BIN)/python pipeline.py profile=demo variant=meta 'evals=[decision]' hydra.run.dir=$(DEMO)/pipeline
+	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra
+	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO)/train/meta-s0/checkpoints/last.ckpt scene=val/0 \
+		$(DEMO_INJECT) num_rollouts=6 viewer=true hydra.run.dir=$(DEMO)/generate
+	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"
+
+# Every paper table (sweeps/table/*.yaml) on the default SUMO data in the CPU profile (PROFILE=gpu: the paper's
+# settings on WOMD); resumable: finished runs are skipped.
+paper: $(STAMP)
+	@for t in table1 table2 table3 table4; do \
+		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) || exit 1; done
+	$(BIN)/python tables.py profile=$(PROFILE)
+
+# The full default dataset (data/sumo) alone.
+data: $(STAMP)
 	$(BIN)/python prepare.py data=sumo
-	$(BIN)/python -m arma.data.report data/sumo
-	$(BIN)/python -m arma.viz.render data/sumo/val --index 0 --out outputs/demo/scene.png
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

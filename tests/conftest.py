@@ -52,3 +52,12 @@ def tiny_checkpoints(sumo_tiny_root: Path, tmp_path_factory: pytest.TempPathFact
             "long_interval": _train_tiny(sumo_tiny_root, runs / "long_interval", "stage=long_interval", staged),
             "regression": _train_tiny(sumo_tiny_root, runs / "regression", "model=regression", "stage=regression",
                                       "model.future_frames=80")}
+
+
+@pytest.fixture(scope="session")
+def decision_list(sumo_tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The decision benchmark list of sumo_tiny's val split, mined by `evaluate.py eval=decision_list`."""
+    path = tmp_path_factory.mktemp("lists") / "decision.json"
+    run_script("evaluate.py", "data=sumo_tiny", f"paths.data_dir={sumo_tiny_root}",
+               f"hydra.run.dir={path.parent / 'mine'}", "eval=decision_list", f"eval.list={path}")
+    return path

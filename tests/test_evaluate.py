@@ -42,13 +42,6 @@ def _error(proc: subprocess.CompletedProcess[str]) -> str:
     return proc.stderr.strip().splitlines()[-1]
 
 
-@pytest.fixture(scope="module")
-def decision_list(sumo_tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("lists") / "decision.json"
-    _evaluate(sumo_tiny_root, path.parent / "mine", "eval=decision_list", f"eval.list={path}")
-    return path
-
-
 def _cache(root: Path) -> Path:
     return sorted((root / "sumo_tiny" / "val").glob("cache-*"))[0]
 

@@ -3,6 +3,7 @@ default_root_dir: ${paths.output_dir}
 accelerator: cpu
 devices: 1
 max_epochs: 3
+max_steps: -1                    # -1 = no step limit (the pipeline profiles count steps)
 gradient_clip_val: 1.0
 deterministic: true
 log_every_n_steps: 10
@@ -10,6 +11,7 @@ num_sanity_val_steps: 0
 use_distributed_sampler: false   # the DataModule's sampler splits the data across ranks itself (resumable)
 plugins:
   - _target_: arma.training.checkpoint_io.AtomicCheckpointIO
-limit_train_batches: 1.0
-limit_val_batches: 1.0
-limit_test_batches: 1.0
+num_nodes: 1                     # ddp_gpu on several nodes: trainer.num_nodes=N (hydra/launcher=slurm reads it)
+limit_train_batches: null        # null = every batch (Lightning's 1.0, without its note that 1.0 was chosen)
+limit_val_batches: null
+limit_test_batches: null

@@ -1,0 +1,28 @@
+# python pipeline.py variant=<name> [evals=[decision,realism]] [seed=0] [profile=cpu|demo|tiny|gpu] [dry_run=true]
+# python pipeline.py -m --config-dir sweeps +table=table1     (one sweep per paper table, sweeps/table/)
+# Builds (or finds, when finished with the same overrides) the runs one cell needs, in fixed directories:
+#   ${paths.log_dir}/paper/<profile.name>/train/<variant>-s<seed>/  and  .../eval/<task>/<variant>-s<seed>/
+# An interrupted chain resumes: a finished run is skipped, a killed training resumes from its last.ckpt, a killed
+# evaluation from its per-scene results. python tables.py profile=<name> rebuilds the tables from those runs.
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - profile: cpu
+
+task_name: pipeline
+variant: meta
+evals: [decision]          # decision | realism | intent, run on the variant's last checkpoint
+seed: 0                    # training and evaluation seed of every run of the cell
+prepare: true              # run prepare.py first (it skips complete shards and caches)
+dry_run: false             # log the commands, run nothing
+
+# The models of the tables: train.py overrides, and the variant whose last checkpoint a staged run starts from.
+variants:
+  foundation: {train: [stage=foundation]}
+  meta: {train: [stage=meta], needs: foundation}                               # AR + AR, HistMA, staged
+  meta_nohist: {train: [stage=meta, model.hist_ma=false], needs: foundation}
+  joint: {train: [stage=joint]}                                                # AR + AR, HistMA, joint
+  joint_nohist: {train: [stage=joint, model.hist_ma=false]}
+  long_interval: {train: [stage=long_interval]}                                # AR + LI
+  regression: {train: [model=regression, stage=regression]}                    # Reg + LI

@@ -1,0 +1,18 @@
+"""One cell of the paper's tables with everything it needs: `python pipeline.py variant=meta evals=[decision]`;
+every table: `python pipeline.py -m --config-dir sweeps +table=table2` (sweeps/table/)."""
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="pipeline")
+def main(cfg: DictConfig) -> None:
+    from arma.experiments.pipeline import run_cell
+
+    run_cell(cfg, Path(__file__).resolve().parent)
+
+
+if __name__ == "__main__":
+    main()

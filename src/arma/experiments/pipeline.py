@@ -1,0 +1,102 @@
+"""``python pipeline.py variant=<name> evals=[decision] seed=<s> profile=<cpu|demo|tiny|gpu>``: one cell of the
+paper's tables, with everything it needs (the prepared data, the foundation a staged variant starts from, the
+variant's training, its evaluations), each found when finished or built, in fixed run directories:
+
+    <paths.log_dir>/paper/<profile.name>/train/<variant>-s<seed>/          train.py run
+    <paths.log_dir>/paper/<profile.name>/eval/<task>/<variant>-s<seed>/    evaluate.py run
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from arma.experiments.plan import EVAL_TASKS, Profile, Variant, profile_from, variants_from
+from arma.experiments.runs import Job, ensure, run_always
+
+log = logging.getLogger(__name__)
+
+
+def profile_root(log_dir: Path, profile: Profile) -> Path:
+    return log_dir / "paper" / profile.name
+
+
+def train_dir(root: Path, variant: str, seed: int) -> Path:
+    return root / "train" / f"{variant}-s{seed}"
+
+
+def eval_dir(root: Path, task: str, variant: str, seed: int) -> Path:
+    return root / "eval" / task / f"{variant}-s{seed}"
+
+
+def chain(variants: Mapping[str, Variant], name: str) -> list[Variant]:
+    """The variant and those it starts from, first trained first."""
+    if name not in variants:
+        raise ValueError(f"variant={name!r}: no such variant (known: {sorted(variants)})")
+    out: list[Variant] = []
+    while name is not None:
+        if any(v.name == name for v in out):
+            raise ValueError(f"variants.{name}.needs: a cycle ({' -> '.join(v.name for v in out)})")
+        out.insert(0, variants[name])
+        name = variants[name].needs
+    return out
+
+
+def train_job(root: Path, profile: Profile, variant: Variant, seed: int, common: tuple[str, ...]) -> Job:
+    start = () if variant.needs is None else (
+        f"foundation_ckpt={train_dir(root, variant.needs, seed) / 'checkpoints' / 'last.ckpt'}",)
+    overrides = (f"data={profile.data}", f"seed={seed}", *common, *profile.train, *variant.train,
+                 *profile.variant_train.get(variant.name, ()), *start)
+    return Job("train.py", train_dir(root, variant.name, seed), overrides, finished_key="fit")
+
+
+def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str, ...], dry: bool) -> Path:
+    """The benchmark list of the profile's data: the committed ``lists/`` file, else one mined into the profile's
+    folder (once; the mining is deterministic)."""
+    committed = scripts / "lists" / f"decision-{profile.data}-val-v1.json"
+    if committed.is_file():
+        return committed
+    mined = root / "lists" / committed.name
+    if not mined.is_file():
+        run_always("evaluate.py", [f"data={profile.data}", "eval=decision_list", f"eval.list={mined}", *common,
+                                   f"hydra.run.dir={root / 'lists' / 'mining'}"], scripts, dry)
+    return mined
+
+
+def eval_job(root: Path, profile: Profile, task: str, variant: str, seed: int, common: tuple[str, ...]) -> Job:
+    ckpt = train_dir(root, variant, seed) / "checkpoints" / "last.ckpt"
+    overrides = (f"data={profile.data}", f"eval={task}", f"ckpt={ckpt}", f"seed={seed}", *common,
+                 *profile.evaluate.get(task, ()))
+    return Job("evaluate.py", eval_dir(root, task, variant, seed), overrides)
+
+
+def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
+    """Build (or find) every run of one (variant, seed) cell; returns what was done per run directory."""
+    variants = variants_from(OmegaConf.to_container(cfg.variants, resolve=True))
+    profile = profile_from(OmegaConf.to_container(cfg.profile, resolve=True), variants)
+    variants = profile.variants(variants)
+    evals = list(cfg.evals)
+    bad = [t for t in evals if t not in EVAL_TASKS]
+    if bad:
+        raise ValueError(f"evals: {bad[0]!r} is no evaluation (known: {list(EVAL_TASKS)})")
+    seed, dry = int(cfg.seed), bool(cfg.dry_run)
+    root = profile_root(Path(cfg.paths.log_dir), profile)
+    common = (f"paths.data_dir={cfg.paths.data_dir}",)
+    done: dict[str, Any] = {}
+    if cfg.prepare:
+        run_always("prepare.py",
+                   [*profile.prepare, *common, f"hydra.run.dir={root / 'prepare' / profile.data}"], scripts, dry)
+    for variant in chain(variants, str(cfg.variant)):
+        job = train_job(root, profile, variant, seed, common)
+        done[str(job.run_dir)] = ensure(job, scripts, dry)
+    for task in evals:
+        extra = (f"eval.list={decision_list(scripts, root, profile, common, dry)}",) if task == "decision" else ()
+        job = eval_job(root, profile, task, str(cfg.variant), seed, (*common, *extra))
+        done[str(job.run_dir)] = ensure(job, scripts, dry)
+    log.info("cell %s seed %d (profile %s): %s", cfg.variant, seed, profile.name, done)
+    return done
+
