@@ -148,12 +148,7 @@ def generate_net(out: Path, kind: str, lanes: int, random_lanes: bool, seed: int
                  grid_length: float, rand_iterations: int, rand_min_distance: float, rand_max_distance: float,
                  junction_type: str, tls_guess_threshold: float, turnarounds: bool, work_dir: Path) -> Path:
     """Run netgenerate for a grid or random network with sidewalks, crossings and static signals."""
-    args = ["--seed", str(seed), "-L", str(lanes), "--tls.default-type", "static",
-            "--sidewalks.guess", "--crossings.guess", "-o", str(out)]
-    if random_lanes:
-        args.append("--random-lanenumber")
-    if not turnarounds:
-        args.append("--no-turnarounds")
+    args: list[str] = []
     if kind == "grid":
         args += ["--grid", "--grid.number", str(grid_junctions), "--grid.length", str(grid_length),
                  "--grid.attach-length", str(grid_length * 0.75), "-j", junction_type]
@@ -164,6 +159,20 @@ def generate_net(out: Path, kind: str, lanes: int, random_lanes: bool, seed: int
                  str(tls_guess_threshold)]
     else:
         raise ValueError(f"unknown network kind {kind!r} (data.network.kinds takes grid, rand)")
+    return netgenerate(out, args, lanes, random_lanes, seed, turnarounds, work_dir)
+
+
+def netgenerate(out: Path, kind_args: list[str], lanes: int, random_lanes: bool, seed: int, turnarounds: bool,
+                work_dir: Path) -> Path:
+    """Run netgenerate with ``kind_args`` (the network kind and its options) plus the options every network shares:
+    ``lanes`` per direction (each edge drawn in [1, lanes] with ``random_lanes``), sidewalks, crossings, static
+    signals and turnarounds unless disabled."""
+    args = ["--seed", str(seed), "-L", str(lanes), "--tls.default-type", "static",
+            "--sidewalks.guess", "--crossings.guess", "-o", str(out), *kind_args]
+    if random_lanes:
+        args.append("--random-lanenumber")
+    if not turnarounds:
+        args.append("--no-turnarounds")
     run_sumo_tool("netgenerate", args, work_dir)
     return out
 

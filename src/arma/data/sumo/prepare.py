@@ -188,39 +188,47 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=work_root, prefix=f"shard-{job.index:05d}-") as tmp:
         work = Path(tmp)
-        rng = np.random.default_rng(job.sim_seed)
         net_path = generate_net(work / "net.net.xml", job.network.kind, job.network.lanes,
                                 job.network.random_lanes, job.network.seed, job.network.grid_junctions,
                                 job.network.grid_length, job.network.rand_iterations,
                                 job.network.rand_min_distance, job.network.rand_max_distance,
                                 d.network.junction_type, d.network.tls_guess_threshold,
                                 d.network.turnarounds, work)
-        randomize_tls_offsets(net_path, rng)
-        net = parse_net(net_path)
-        vtypes = vehicle_types(d.demand.vehicle_types, d.demand.pedestrian)
-        trips = write_routes(work / "trips.rou.xml", net, vtypes, d.sim.duration, d.demand.vehicle_period,
-                             d.demand.pedestrian_period, d.demand.uturn_fraction, rng)
-        t_sim = time.perf_counter()
-        log = run_simulation(net, work / "trips.rou.xml", work, d.sim.duration, d.sim.step_length,
-                             d.sim.lateral_resolution, job.sim_seed)
-        t_conv = time.perf_counter()
-        builder = SceneBuilder(log, build_net_map(net, d.map.resample_spacing), vtypes,
-                               WindowConfig(**d.window), rng, f"sumo-{job.split}-{job.index:05d}", job.network.name)
-        writer = ShardWriter(out)
-        agents_total = 0
-        for scene in builder.scenes():
-            scene.validate(source=f"{out} ({job.network.name})")
-            writer.write(scene)
-            agents_total += scene.num_agents
-        nets_dir = Path(job.out_dir) / "networks"
-        nets_dir.mkdir(exist_ok=True)
-        shutil.copyfile(net_path, nets_dir / f"{job.network.name}.net.xml")
-        stats = {
-            "scenes": len(writer.files), "maneuvers": builder.counts, "network": job.network.name,
-            "network_spec": asdict(job.network), "sim_seed": job.sim_seed, "trips": trips,
-            "agents_total": agents_total, "data_config": job.cfg_yaml,
-        }
-        writer.commit(stats)
-    timing = {"sim_seconds": round(t_conv - t_sim, 2), "convert_seconds": round(time.perf_counter() - t_conv, 2),
-              "total_seconds": round(time.perf_counter() - t0, 2)}
+        stats, timing = simulate_network(
+            net_path, d, job.sim_seed, work, out, f"sumo-{job.split}-{job.index:05d}", job.network.name,
+            {"network_spec": asdict(job.network), "data_config": job.cfg_yaml})
+    timing["total_seconds"] = round(time.perf_counter() - t0, 2)
     return {**stats, "timing": timing}
+
+
+def simulate_network(net_path: Path, d: DictConfig, sim_seed: int, work: Path, out: Path, scenario_prefix: str,
+                     network_name: str, extra_stats: dict[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:
+    """Demand, one simulation and the scenes cut from it for the network ``net_path`` (data config ``d``), written
+    as the shard ``out`` (its statistics: ``extra_stats`` plus counts); the network is copied to
+    ``<out>/../networks/<network_name>.net.xml``. Returns the shard statistics and the timing."""
+    rng = np.random.default_rng(sim_seed)
+    randomize_tls_offsets(net_path, rng)
+    net = parse_net(net_path)
+    vtypes = vehicle_types(d.demand.vehicle_types, d.demand.pedestrian)
+    trips = write_routes(work / "trips.rou.xml", net, vtypes, d.sim.duration, d.demand.vehicle_period,
+                         d.demand.pedestrian_period, d.demand.uturn_fraction, rng)
+    t_sim = time.perf_counter()
+    log = run_simulation(net, work / "trips.rou.xml", work, d.sim.duration, d.sim.step_length,
+                         d.sim.lateral_resolution, sim_seed)
+    t_conv = time.perf_counter()
+    builder = SceneBuilder(log, build_net_map(net, d.map.resample_spacing), vtypes, WindowConfig(**d.window), rng,
+                           scenario_prefix, network_name)
+    writer = ShardWriter(out)
+    agents_total = 0
+    for scene in builder.scenes():
+        scene.validate(source=f"{out} ({network_name})")
+        writer.write(scene)
+        agents_total += scene.num_agents
+    nets_dir = Path(out).parent / "networks"
+    nets_dir.mkdir(exist_ok=True)
+    shutil.copyfile(net_path, nets_dir / f"{network_name}.net.xml")
+    stats = {"scenes": len(writer.files), "maneuvers": builder.counts, "network": network_name, **extra_stats,
+             "sim_seed": sim_seed, "trips": trips, "agents_total": agents_total}
+    writer.commit(stats)
+    timing = {"sim_seconds": round(t_conv - t_sim, 2), "convert_seconds": round(time.perf_counter() - t_conv, 2)}
+    return stats, timing
