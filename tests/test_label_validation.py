@@ -78,6 +78,17 @@ def test_compare_on_the_maneuver_scene():
         e = rep["events"][name]
         assert e["gt_events"] == 1 and e["precision"] == 1.0 and e["recall"] == 1.0, name
     assert rep["frame_accuracy"] > 0.9
+    assert rep["bad_input"] == {"scenes_without_lanes": 0, "vehicles_without_lane": 0, "vehicle_frames_without_lane": 0}
+
+
+def test_scene_without_lanes_is_counted():
+    import dataclasses
+
+    from arma.data.codes import MapType
+
+    scene = maneuver_scene()
+    rep = compare([dataclasses.replace(scene, map_type=np.full_like(scene.map_type, MapType.ROAD_EDGE_BOUNDARY))])
+    assert rep["bad_input"]["scenes_without_lanes"] == 1 and rep["bad_input"]["vehicles_without_lane"] == 7
 
 
 def test_missing_extras_is_a_clear_error():
@@ -95,4 +106,4 @@ def test_cli(tmp_path, capsys):
     main([str(tmp_path / "val"), "--out", str(out)])
     printed = capsys.readouterr().out
     assert "confusion" in printed and "left_lane_change" in printed
-    assert json.loads(out.read_text())["events"]["left_u_turn"]["recall"] == 1.0
+    assert json.loads(out.read_text())[str(tmp_path / "val")]["events"]["left_u_turn"]["recall"] == 1.0

@@ -27,20 +27,21 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from arma.data.scene import VX, VY, Scene
+from arma.data.scene import HEADING, LENGTH, VX, VY, Scene, X, Y
 from arma.labels.config import LabelConfig, label_config
-from arma.labels.labeler import judged_frames, label_meta_actions
+from arma.labels.labeler import BAD_INPUT_KEYS, judged_frames, label_scene
 from arma.labels.meta_action import META_ACTION_NAMES, NUM_META_ACTIONS, MetaAction
-from arma.labels.runs import bridge, find_runs
+from arma.labels.runs import Runs, bridge, find_runs, paint, run_bounds
 
 GT_KEYS = ("sumo_lane_id", "sumo_lc_event", "sumo_lc_maneuver", "sumo_conn_dir")
 CONN_STRAIGHT, CONN_LEFT, CONN_RIGHT, CONN_TURNAROUND, CONN_PARTIAL_LEFT, CONN_PARTIAL_RIGHT = 1, 2, 3, 4, 5, 6
-PARTIAL_TURN_RULES = ("ignore", "turn", "keep_lane")
+PARTIAL_TURN_RULES = ("angle", "ignore", "turn", "keep_lane")
 
 
 def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | None = None) -> np.ndarray:
@@ -60,21 +61,79 @@ def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | Non
     gt[lc_side < 0] = MetaAction.RIGHT_LANE_CHANGE
     gt[lc_dont_care] = MetaAction.IGNORE
     conn = scene.extras["sumo_conn_dir"]  # [N, T]
-    if val.gt_partial_turn == "turn":
-        gt[conn == CONN_PARTIAL_LEFT] = MetaAction.TURN_LEFT
-        gt[conn == CONN_PARTIAL_RIGHT] = MetaAction.TURN_RIGHT
-    gt[conn == CONN_LEFT] = MetaAction.TURN_LEFT
-    gt[conn == CONN_RIGHT] = MetaAction.TURN_RIGHT
-    gt[conn == CONN_TURNAROUND] = MetaAction.LEFT_U_TURN
+    unclear = np.zeros(judged.shape, bool)  # turn frames whose class neither the code nor the angle settles
+    if val.gt_partial_turn == "angle":
+        turn_class, unclear = _turns_by_angle(scene, conn, judged, val)
+        gt = np.where(turn_class != MetaAction.KEEP_LANE, turn_class, gt).astype(np.int8)
+        gt[(conn != 0) & (turn_class == MetaAction.KEEP_LANE) & ~unclear] = MetaAction.KEEP_LANE
+    else:
+        if val.gt_partial_turn == "turn":
+            gt[conn == CONN_PARTIAL_LEFT] = MetaAction.TURN_LEFT
+            gt[conn == CONN_PARTIAL_RIGHT] = MetaAction.TURN_RIGHT
+        gt[conn == CONN_LEFT] = MetaAction.TURN_LEFT
+        gt[conn == CONN_RIGHT] = MetaAction.TURN_RIGHT
+        gt[conn == CONN_TURNAROUND] = MetaAction.LEFT_U_TURN
+        unclear = (val.gt_partial_turn == "ignore") & ((conn == CONN_PARTIAL_LEFT) | (conn == CONN_PARTIAL_RIGHT))
     speed = np.hypot(scene.agent_state[..., VX], scene.agent_state[..., VY])
     gt[speed < val.gt_stationary_speed] = MetaAction.STATIONARY
-    if val.gt_partial_turn == "ignore":
-        gt[(conn == CONN_PARTIAL_LEFT) | (conn == CONN_PARTIAL_RIGHT)] = MetaAction.IGNORE
+    gt[unclear] = MetaAction.IGNORE
     gt[~judged] = MetaAction.IGNORE
     gt[_truncated_maneuvers(gt, judged, val.gt_min_boundary_frames)] = MetaAction.IGNORE
     if val.gt_ignore_unfinished_turns:
         gt[_unfinished_turns(gt)] = MetaAction.IGNORE
     return gt
+
+
+def passage_turning(scene: Scene, conn: np.ndarray, judged: np.ndarray) -> tuple[Runs, np.ndarray]:
+    """Junction passages (runs of one nonzero connection code, ``conn`` [N, T]) and the heading change SUMO logged
+    over the visible part of each (rad, left positive, [R]): from the frame before the front bumper enters the
+    junction lane until the rear leaves it (the box centre one body length past the front's exit; SUMO's heading
+    points from the rear to the front bumper) or the track ends."""
+    n, t = conn.shape
+    heading = scene.agent_state[..., HEADING].astype(np.float64)
+    xy = scene.agent_state[..., [X, Y]].astype(np.float64)  # [N, T, 2]
+    both = judged[:, 1:] & judged[:, :-1]  # [N, T-1]
+    step = np.where(both, (np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi, 0.0)
+    turned = np.concatenate([np.zeros((n, 1)), np.cumsum(step, axis=1)], axis=1)  # [N, T], unwrapped
+    moved = np.where(both, np.hypot(*np.diff(xy, axis=1).transpose(2, 0, 1)), 0.0)
+    path = np.concatenate([np.zeros((n, 1)), np.cumsum(moved, axis=1)], axis=1)  # [N, T], m
+    _, seg_end = run_bounds(judged)
+    runs = find_runs(np.where(judged, conn, 0))
+    runs = Runs(*(a[runs.value != 0] for a in (runs.agent, runs.start, runs.end, runs.value)))
+    agent, last = runs.agent, runs.end - 1
+    length = scene.agent_state[agent, last, LENGTH].astype(np.float64)
+    clear = np.array([np.searchsorted(path[a], path[a, e] + L, side="left")
+                      for a, e, L in zip(agent.tolist(), last.tolist(), length.tolist(), strict=True)], np.int64)
+    clear = np.minimum(clear.reshape(-1), seg_end[agent, last] - 1)
+    prev = np.maximum(runs.start - 1, 0)
+    first = np.where((runs.start > 0) & judged[agent, prev], prev, runs.start)
+    return runs, turned[agent, clear] - turned[agent, first]
+
+
+def _turns_by_angle(scene: Scene, conn: np.ndarray, judged: np.ndarray, val: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Turn classes of junction passages by the visible heading change (``gt_partial_turn: angle``).
+
+    A turnaround ('t') is a U-turn when >= ``gt_uturn_min_deg`` of it is visible, else unclear. Any other passage
+    is a turn (side by the sign) when it turns >= ``gt_turn_deg[1]``, keep lane below ``gt_turn_deg[0]`` and
+    unclear in between, where SUMO codes connections of the same angle straight ('s') and partial turn ('L' / 'R')
+    alike. Returns int8 [N, T] classes (KEEP_LANE off turns) and the unclear frames, bool [N, T].
+    """
+    runs, turning = passage_turning(scene, conn, judged)
+    lo, hi = np.radians(val.gt_turn_deg[0]), np.radians(val.gt_turn_deg[1])
+    angle = np.abs(turning)
+    uturn = runs.value == CONN_TURNAROUND
+    code = np.where(turning > 0, MetaAction.TURN_LEFT, MetaAction.TURN_RIGHT)
+    code = np.where(uturn, MetaAction.LEFT_U_TURN, np.where(angle >= hi, code, MetaAction.KEEP_LANE))
+    unsure = np.where(uturn, angle < np.radians(val.gt_uturn_min_deg), (angle >= lo) & (angle < hi))
+    code = np.where(unsure, MetaAction.KEEP_LANE, code)
+    shape = conn.shape
+    out = np.full(shape, MetaAction.KEEP_LANE, np.int8)
+    mask = paint(shape, runs.agent, runs.start, runs.end)
+    for value in np.unique(code):
+        pick = code == value
+        out[paint(shape, runs.agent[pick], runs.start[pick], runs.end[pick])] = value
+    unclear = paint(shape, runs.agent[unsure], runs.start[unsure], runs.end[unsure]) & mask
+    return out, unclear
 
 
 def _unfinished_turns(gt: np.ndarray) -> np.ndarray:
@@ -93,12 +152,14 @@ def _unfinished_turns(gt: np.ndarray) -> np.ndarray:
 
 
 def _truncated_maneuvers(gt: np.ndarray, judged: np.ndarray, min_frames: int) -> np.ndarray:
-    """Frames of maneuver events shorter than ``min_frames`` that touch a judged track's end. Bool [N, T]."""
+    """Frames of maneuver and stationary events shorter than ``min_frames`` that touch a judged track's end.
+    Bool [N, T]."""
     runs = find_runs(gt)
     n, t = gt.shape
     before = np.where(runs.start > 0, judged[runs.agent, np.maximum(runs.start - 1, 0)], False)
     after = np.where(runs.end < t, judged[runs.agent, np.minimum(runs.end, t - 1)], False)
-    cut = (runs.value > MetaAction.KEEP_LANE) & (runs.length < min_frames) & ~(before & after)
+    event = (runs.value != MetaAction.KEEP_LANE) & (runs.value != MetaAction.IGNORE)  # maneuvers and stops
+    cut = event & (runs.length < min_frames) & ~(before & after)
     return np.repeat(cut, runs.length).reshape(n, t)
 
 
@@ -176,16 +237,39 @@ def compare_labels(preds: Iterable[np.ndarray], gts: Iterable[np.ndarray], min_o
             "events": per_class, "min_overlap_frames": min_overlap, "bridge_stationary": bridge_stationary}
 
 
-def compare(scenes: Iterable[Scene], cfg: LabelConfig | Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Label ``scenes`` and compare with their SUMO ground truth (see :func:`compare_labels`)."""
-    cfg = label_config(cfg)
-    preds, gts = [], []
+@dataclass
+class _Collected:
+    """Predicted and GT labels of the scenes scored so far, and the bad-input counts."""
+
+    preds: list[np.ndarray]
+    gts: list[np.ndarray]
+    bad_input: dict[str, int]
+
+
+def collect(scenes: Iterable[Scene], cfg: LabelConfig) -> _Collected:
+    """Label ``scenes`` and build their ground truth; count scenes without lanes and unmatched vehicle frames."""
+    out = _Collected([], [], dict.fromkeys(BAD_INPUT_KEYS, 0))
     for scene in scenes:
-        preds.append(label_meta_actions(scene, cfg))
-        gts.append(ground_truth_labels(scene, cfg))
-    report = compare_labels(preds, gts, cfg.validation.min_overlap_frames, cfg.validation.bridge_stationary)
-    report["scenes"] = len(preds)
+        result = label_scene(scene, cfg)
+        out.preds.append(result.labels)
+        out.gts.append(ground_truth_labels(scene, cfg))
+        for key, value in result.counts().items():
+            out.bad_input[key] += value
+    return out
+
+
+def summarize(part: _Collected, cfg: LabelConfig) -> dict[str, Any]:
+    report = compare_labels(part.preds, part.gts, cfg.validation.min_overlap_frames, cfg.validation.bridge_stationary)
+    report["scenes"] = len(part.preds)
+    report["bad_input"] = dict(part.bad_input)
     return report
+
+
+def compare(scenes: Iterable[Scene], cfg: LabelConfig | Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Label ``scenes`` and compare with their SUMO ground truth (see :func:`compare_labels`); ``bad_input`` counts
+    scenes without lanes, vehicles with no lane within reach on any frame, and such vehicle frames."""
+    cfg = label_config(cfg)
+    return summarize(collect(scenes, cfg), cfg)
 
 
 def format_report(report: dict[str, Any]) -> str:
@@ -206,30 +290,71 @@ def format_report(report: dict[str, Any]) -> str:
     for name, e in report["events"].items():
         lines.append(f"{name:>20}{e['pred_events']:>7}{e['tp']:>6}{fmt(e['precision']):>7}{e['gt_events']:>6}"
                      f"{e['recalled']:>7}{fmt(e['recall']):>8}")
+    bad = report.get("bad_input")
+    if bad:
+        lines.append("bad input (labelled by kinematics only, no lane change): "
+                     + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in bad.items()))
     return "\n".join(lines)
 
 
+def _parser() -> argparse.ArgumentParser:
+    from arma.labels.network_kinds import KINDS
+
+    parser = argparse.ArgumentParser(description="Frame-level meta-action labels vs SUMO ground truth.")
+    parser.add_argument("split_dirs", nargs="*", help="prepared split folders, e.g. data/sumo/val")
+    parser.add_argument("--kinds", nargs="+", choices=[*sorted(KINDS), "all"], default=[],
+                        help="generate (or reuse) networks of these kinds under --root and score them too")
+    parser.add_argument("--root", default="data-validation/kinds", help="folder of the generated kinds")
+    parser.add_argument("--networks", type=int, default=2, help="networks per generated kind")
+    parser.add_argument("--duration", type=float, default=300.0, help="s simulated per generated network")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the generated networks")
+    parser.add_argument("--workers", type=int, default=1, help="processes generating networks")
+    parser.add_argument("--out", help="write the reports as JSON here")
+    parser.add_argument("--config", help="labels config yaml (default: the built-in defaults)")
+    parser.add_argument("--limit", type=int, help="only the first N scenes of each split")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Score every split (and generated kind); print one table each and, for several, one over all of them."""
     from omegaconf import OmegaConf
 
     from arma.data.split import iter_scenes
+    from arma.labels.network_kinds import KINDS, generate_kind
 
-    parser = argparse.ArgumentParser(description="Frame-level meta-action labels vs SUMO ground truth.")
-    parser.add_argument("split_dir", help="a prepared split folder, e.g. data/sumo/val")
-    parser.add_argument("--out", help="write the report as JSON here")
-    parser.add_argument("--config", help="labels config yaml (default: the built-in defaults)")
-    parser.add_argument("--limit", type=int, help="only the first N scenes")
-    args = parser.parse_args(argv)
+    args = _parser().parse_args(argv)
     cfg = label_config(OmegaConf.to_container(OmegaConf.load(args.config)) if args.config else None)
-    scenes = iter_scenes(args.split_dir)
-    if args.limit is not None:
-        scenes = (s for i, s in zip(range(args.limit), scenes, strict=False))
-    report = compare(scenes, cfg)
-    print(format_report(report))
+    splits = {str(d): Path(d) for d in args.split_dirs}
+    for kind in sorted(KINDS) if "all" in args.kinds else args.kinds:
+        generate_kind(kind, Path(args.root) / kind, args.networks, args.seed, args.duration, args.workers)
+        splits[kind] = Path(args.root) / kind
+    if not splits:
+        raise SystemExit("nothing to score: give split folders and/or --kinds")
+    reports: dict[str, Any] = {}
+    preds: list[np.ndarray] = []
+    gts: list[np.ndarray] = []
+    for name, path in splits.items():
+        scenes = iter_scenes(path)
+        if args.limit is not None:
+            scenes = (sc for _, sc in zip(range(args.limit), scenes, strict=False))
+        part = collect(scenes, cfg)
+        reports[name] = summarize(part, cfg)
+        preds += part.preds
+        gts += part.gts
+        print(f"== {name}\n{format_report(reports[name])}")
+    if len(splits) > 1:
+        overall = _Collected([], [], {})
+        for name in splits:
+            for key, value in reports[name]["bad_input"].items():
+                overall.bad_input[key] = overall.bad_input.get(key, 0) + value
+        overall.preds, overall.gts = preds, gts
+        reports["overall"] = summarize(overall, cfg)
+        reports["overall"]["scenes"] = sum(reports[n]["scenes"] for n in splits)
+        print(f"== overall\n{format_report(reports['overall'])}")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(report, indent=2))
-    return report
+        Path(args.out).write_text(json.dumps(reports, indent=2))
+    return reports
 
 
 if __name__ == "__main__":
