@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from arma.data.scene import IdLists
 from arma.labels import LabelConfig, MetaAction, label_config, label_meta_actions, long_interval_labels
 from arma.labels.labeler import judged_frames
 from arma.labels.lane_matching import build_lane_index, match_lanes
 from arma.labels.runs import find_runs, suppress_short_runs
-from arma.labels.synthetic import AGENTS, LC_FRAMES, STOP_FRAMES, maneuver_scene
+from arma.labels.synthetic import AGENTS, LC_FRAMES, STOP_FRAMES, along, arc, line, maneuver_scene, track_scene
 
 M = MetaAction
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,3 +174,125 @@ def test_scene_without_lanes(scene):
     row = labels[agent("left_lc")]
     assert (row == M.KEEP_LANE).all()  # no lane binding: no lane change, curvature alone is too small
     assert (labels[agent("u_turn")] == M.LEFT_U_TURN).any()  # turns need no map
+
+
+def maneuvers(row: np.ndarray) -> list[int]:
+    """Classes of the runs of one agent's labels other than keep lane."""
+    return [c for c, _, _ in events(row) if c != M.KEEP_LANE]
+
+
+def two_arc_turn() -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """A 40 deg left turn in two 20 deg arcs (radius 15 m) with an 8 m straight between them, at 6 m/s."""
+    r, a = 15.0, np.radians(20.0)
+    first = arc((0.0, r), r, -np.pi / 2, -np.pi / 2 + a)
+    d = np.array([np.cos(a), np.sin(a)])
+    mid = line(tuple(first[-1]), tuple(first[-1] + 8.0 * d))
+    c2 = mid[-1] + r * np.array([-np.sin(a), np.cos(a)])
+    second = arc(tuple(c2), r, -np.pi / 2 + a, -np.pi / 2 + 2 * a)
+    out = np.array([np.cos(2 * a), np.sin(2 * a)])
+    lanes = {"in": line((-200.0, 0.0), (0.0, 0.0)), "turn": np.concatenate([first, mid[1:], second[1:]]),
+             "out": line(tuple(second[-1]), tuple(second[-1] + 200.0 * out))}
+    xy, _, _ = along([lanes["in"], lanes["turn"], lanes["out"]], 200.0 - 6.0 * 4.0 + 6.0 * 0.1 * np.arange(91))
+    return lanes, xy
+
+
+def test_two_arc_turn_is_one_turn():
+    lanes, xy = two_arc_turn()
+    scene = track_scene(lanes, xy, exits={"in": ["turn"], "turn": ["out"]})
+    assert maneuvers(label_meta_actions(scene)[0]) == [M.TURN_LEFT]
+    assert maneuvers(label_meta_actions(scene, {"turn_merge_gap_m": 0.0})[0]) == []  # two 20 deg runs
+
+
+def parallel_lanes(gap: float) -> dict[str, np.ndarray]:
+    return {"A": line((-100.0, 0.0), (300.0, 0.0)), "B": line((-100.0, gap), (300.0, gap))}
+
+
+def lateral_track(shift: float, t0: int, t1: int, v: float = 10.0) -> np.ndarray:
+    """Eastbound at ``v`` m/s, moving ``shift`` m to the left over frames t0..t1 (smooth), [91, 2]."""
+    t = np.arange(91, dtype=np.float64)
+    tau = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    return np.stack([v * 0.1 * t, shift * 0.5 * (1.0 - np.cos(np.pi * tau))], axis=1)
+
+
+@pytest.mark.parametrize("case,shift,frames", [("cut by the window end", 1.9, (60, 95)),
+                                                ("ending straddling the boundary", 1.9, (20, 50))])
+def test_lane_change_without_a_lane_switch(case, shift, frames):
+    scene = track_scene(parallel_lanes(4.0), lateral_track(shift, *frames), lefts={"A": ["B"]})
+    match = match_lanes(build_lane_index(scene, LabelConfig().matching), scene.agent_state, scene.agent_valid,
+                        LabelConfig().matching)
+    assert (match.lane[0] == match.lane[0, 0]).all(), case  # the centre never crosses: the bound lane stays
+    assert maneuvers(label_meta_actions(scene)[0]) == [M.LEFT_LANE_CHANGE], case
+
+
+def test_sublane_move_stays_keep_lane():
+    scene = track_scene(parallel_lanes(3.5), lateral_track(1.2, 20, 50), lefts={"A": ["B"]})
+    assert maneuvers(label_meta_actions(scene)[0]) == []
+
+
+def uturn_lanes(r: float = 3.5) -> dict[str, np.ndarray]:
+    return {"east": line((-200.0, 0.0), (0.0, 0.0)), "u": arc((0.0, r), r, -np.pi / 2, np.pi / 2, 40),
+            "west": line((0.0, 2 * r), (-200.0, 2 * r))}
+
+
+@pytest.mark.parametrize("cut", ["end", "start"])
+def test_uturn_cut_by_the_window(cut):
+    lanes = uturn_lanes()
+    v, visible = 4.0, np.radians(120.0)
+    if cut == "end":  # the window ends 120 deg into the turnaround
+        s = 200.0 + visible * 3.5 - v * 0.1 * np.arange(91)[::-1]
+    else:  # it starts 60 deg into it: 120 deg of it visible
+        s = 200.0 + (np.pi - visible) * 3.5 + v * 0.1 * np.arange(91)
+    xy, _, _ = along([lanes["east"], lanes["u"], lanes["west"]], s)
+    scene = track_scene(lanes, xy, exits={"east": ["u"], "u": ["west"]})
+    labels = label_meta_actions(scene)[0]
+    assert maneuvers(labels) == [M.LEFT_U_TURN], (cut, events(labels))
+    assert maneuvers(label_meta_actions(scene, {"uturn_cut_min_deg": 179.0})[0]) == [M.TURN_LEFT]
+    gone = "west" if cut == "end" else "east"  # no lane of opposite direction at the cut end: a left turn
+    scene = track_scene({k: p for k, p in lanes.items() if k != gone}, xy)
+    assert maneuvers(label_meta_actions(scene)[0]) == [M.TURN_LEFT], cut
+
+
+def test_creeping_is_not_stationary():
+    """The stationary speed and per-frame displacement thresholds agree at 10 Hz: 0.5 m/s moves, 0.2 m/s stands."""
+    cfg = LabelConfig()
+    assert cfg.eps_s == pytest.approx(cfg.eps_v * 0.1)
+    for speed, code in ((0.5, M.KEEP_LANE), (0.2, M.STATIONARY)):
+        xy = np.stack([speed * 0.1 * np.arange(91), np.zeros(91)], axis=1)
+        scene = track_scene(parallel_lanes(3.5), xy, heading=np.zeros(91))
+        assert (label_meta_actions(scene)[0] == code).all(), speed
+
+
+def test_cache_key_follows_the_labeler_version(monkeypatch):
+    from arma.labels import labeler
+    from arma.preprocess.cache import cache_key
+
+    cfg = OmegaConf.create({g: OmegaConf.load(ROOT / f"conf/{g}/{f}.yaml") for g, f in
+                            (("tokens", "ctra"), ("labels", "default"), ("preprocess", "default"))})
+    key = cache_key(cfg)
+    monkeypatch.setattr(labeler, "LABELER_VERSION", labeler.LABELER_VERSION + 1)
+    assert cache_key(cfg) != key
+
+
+def test_bad_input_is_labelled_and_counted(scene):
+    from arma.data.codes import MapType
+    from arma.labels import label_scene
+
+    no_lanes = dataclasses.replace(scene, map_type=np.full_like(scene.map_type, MapType.ROAD_EDGE_BOUNDARY))
+    empty_map = dataclasses.replace(scene, map_points=np.zeros((0, 3), np.float32),
+                                    map_offsets=np.zeros(1, np.int64), map_id=np.zeros(0, np.int64),
+                                    map_type=np.zeros(0, np.int16), map_speed_limit=np.zeros(0, np.float32),
+                                    **{k: IdLists.empty(0) for k in ("map_entry", "map_exit", "map_left", "map_right",
+                                                                     "map_stop_lanes")})
+    vehicles = int((scene.agent_type == 1).sum())
+    for bare in (no_lanes, empty_map):
+        result = label_scene(bare)
+        counts = result.counts()
+        assert counts["scenes_without_lanes"] == 1 and counts["vehicles_without_lane"] == vehicles
+        assert counts["vehicle_frames_without_lane"] == int(judged_frames(bare).sum())
+        lc = (result.labels == M.LEFT_LANE_CHANGE) | (result.labels == M.RIGHT_LANE_CHANGE)
+        assert not lc.any() and (result.labels[agent("keep")] == M.KEEP_LANE).all()
+    far = dataclasses.replace(scene, agent_state=scene.agent_state.copy())
+    far.agent_state[agent("keep"), :, 1] += 50.0  # 50 m beside every lane
+    result = label_scene(far)
+    assert result.counts() == {"scenes_without_lanes": 0, "vehicles_without_lane": 1, "vehicle_frames_without_lane": 91}
+    assert (result.labels[agent("keep")] == M.KEEP_LANE).all()

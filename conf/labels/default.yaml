@@ -3,9 +3,10 @@
 
 # Half-width n of the window W_t = [t-n, t+n] (cubic curvature fit, stationary means).
 window_half: 5
-# Stationary: mean speed < eps_v [m/s] or mean per-frame step < eps_s [m] over W_t.
+# Stationary: mean speed < eps_v [m/s] or mean per-frame step < eps_s [m] over W_t. The two say the same at
+# 10 Hz (eps_s = eps_v * 0.1 s; the paper's eps_s = 0.1 m is 1 m/s, so creeping cars counted as stopped).
 eps_v: 0.3
-eps_s: 0.1
+eps_s: 0.03
 # Keep lane: |curvature| < eps_kappa [1/m] is straight (no turn); a lane-change span settles
 # when lateral motion stops or the agent is within eps_d [m] of a lane centre.
 eps_kappa: 0.015
@@ -26,6 +27,14 @@ curvature_from: heading
 min_curvature_speed: 1.0
 # Straight or opposite-sign stretches up to this many frames inside a turn are bridged.
 turn_gap_frames: 3
+# Runs of one curvature sign with at most this much straight travel [m] between them are one curved stretch
+# (a junction lane made of two arcs is one turn).
+turn_merge_gap_m: 10.0
+# A stretch cut by the track's start / end is a U-turn after >= uturn_cut_min_deg [deg] when at its cut end a lane
+# runs within uturn_lane_alpha_deg [deg] of the reverse of its other end's heading; lanes bound at both ends of an
+# uncut stretch must be within uturn_lane_alpha_deg of opposite (paper's alpha, on exact lane directions).
+uturn_cut_min_deg: 90.0
+uturn_lane_alpha_deg: 15.0
 # Lane-change span: lateral speed w.r.t. the lane >= lc_lat_speed [m/s], at most lc_max_half_frames
 # on each side of the lane-binding switch; the two lanes are >= lc_min_lane_gap [m] apart,
 # and at most lc_max_lane_angle_deg [deg] apart in heading.
@@ -76,8 +85,14 @@ long_interval:
 validation:
   # Ground-truth stationary: speed below this [m/s].
   gt_stationary_speed: 0.3
-  # SUMO partial turns ('L', 'R'): ignore | turn | keep_lane.
-  gt_partial_turn: ignore
+  # Turn classes of junction passages: angle (by the visible heading change, below), or by SUMO's connection code
+  # with partial turns ('L', 'R') as ignore | turn | keep_lane.
+  gt_partial_turn: angle
+  # angle: a passage turning >= the second value [deg] is a turn, below the first keep lane, "don't care" between
+  # (SUMO codes 28-44 deg connections straight and partial turn alike).
+  gt_turn_deg: [30.0, 45.0]
+  # angle: a turnaround is a U-turn when at least this much [deg] of it is visible, else "don't care".
+  gt_uturn_min_deg: 90.0
   # Lane-change events without a maneuver span get +-this many frames around the switch.
   gt_lc_event_half_frames: 15
   # GT maneuver events shorter than this that touch a track's first / last frame are "don't care".

@@ -46,7 +46,9 @@ class ValidationConfig:
     """Ground truth from SUMO extras and event matching."""
 
     gt_stationary_speed: float = 0.3
-    gt_partial_turn: str = "ignore"
+    gt_partial_turn: str = "angle"
+    gt_turn_deg: tuple[float, float] = (30.0, 45.0)
+    gt_uturn_min_deg: float = 90.0
     gt_lc_event_half_frames: int = 15
     gt_min_boundary_frames: int = 10
     gt_ignore_unfinished_turns: bool = True
@@ -60,7 +62,7 @@ class LabelConfig:
 
     window_half: int = 5
     eps_v: float = 0.3
-    eps_s: float = 0.1
+    eps_s: float = 0.03
     eps_kappa: float = 0.015
     eps_d: float = 0.3
     d_min: float = 1.75
@@ -71,6 +73,9 @@ class LabelConfig:
     curvature_from: str = "heading"
     min_curvature_speed: float = 1.0
     turn_gap_frames: int = 3
+    turn_merge_gap_m: float = 10.0
+    uturn_cut_min_deg: float = 90.0
+    uturn_lane_alpha_deg: float = 15.0
     lc_lat_speed: float = 0.15
     lc_max_half_frames: int = 40
     lc_min_lane_gap: float = 2.0

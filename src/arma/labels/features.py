@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from arma.data.scene import HEADING, VX, VY, X, Y
-from arma.labels.runs import run_bounds
+from arma.labels.runs import find_runs, run_bounds
 
 CURVATURE_SOURCES = ("heading", "position")
 
@@ -29,6 +29,9 @@ class Kinematics:
     heading: np.ndarray  # float64 [N, T], unwrapped along the track
     mean_speed: np.ndarray  # float64 [N, T], mean instantaneous speed over W_t
     mean_step: np.ndarray  # float64 [N, T], mean per-frame displacement over W_t (inf if undefined)
+    path: np.ndarray  # float64 [N, T], distance travelled since the first frame (m, logged positions)
+    xy: np.ndarray  # float64 [N, T, 2], logged positions
+    speed: np.ndarray  # float64 [N, T], logged instantaneous speed
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -122,9 +125,16 @@ def kinematics(state: np.ndarray, valid: np.ndarray, dt: float, half: int, trust
     disp = np.zeros((n, t))
     disp[:, :-1] = np.where(both, np.hypot(*(xy[:, 1:] - xy[:, :-1]).transpose(2, 0, 1)), 0.0)
     mean_step = _window_mean(disp, valid, lo, np.maximum(hi - 1, lo))  # pairs (i, i+1) inside W_t
-    return Kinematics(vel, curvature, moving, heading, mean_speed, mean_step)
+    path = np.zeros((n, t))
+    path[:, 1:] = np.cumsum(disp[:, :-1], axis=1)
+    return Kinematics(vel, curvature, moving, heading, mean_speed, mean_step, path, xy, inst_speed)
 
 
-def stationary_mask(kin: Kinematics, valid: np.ndarray, eps_v: float, eps_s: float) -> np.ndarray:
-    """Paper's stationary rule: mean speed < eps_v or mean step < eps_s over W_t. Bool [N, T]."""
-    return valid & ((kin.mean_speed < eps_v) | (kin.mean_step < eps_s))
+def stationary_mask(kin: Kinematics, valid: np.ndarray, eps_v: float, eps_s: float, min_frames: int) -> np.ndarray:
+    """Paper's stationary rule, mean speed < eps_v or mean step < eps_s over W_t, or a stop held for at least
+    ``min_frames`` frames (logged speed < eps_v on each: a short stop amid creeping traffic, whose window mean the
+    moving frames around it lift above eps_v). Bool [N, T]."""
+    slow = valid & (kin.speed < eps_v)
+    runs = find_runs(slow)
+    held = np.repeat(runs.value & (runs.length >= min_frames), runs.length).reshape(slow.shape)
+    return valid & ((kin.mean_speed < eps_v) | (kin.mean_step < eps_s) | held)

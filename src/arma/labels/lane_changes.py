@@ -18,9 +18,9 @@ import numpy as np
 from arma.labels.config import LabelConfig
 from arma.labels.features import Kinematics, wrap_angle
 from arma.labels.lane_graph import Relation
-from arma.labels.lane_matching import LaneMatch
+from arma.labels.lane_matching import LaneIndex, LaneMatch, lane_candidates
 from arma.labels.meta_action import MetaAction
-from arma.labels.runs import bridge, paint, run_bounds
+from arma.labels.runs import bridge, find_runs, paint, run_bounds
 
 _LATERAL = (Relation.NEIGHBOUR, Relation.DIAGONAL, Relation.NONE)
 
@@ -31,7 +31,23 @@ def lateral_speed(match: LaneMatch, velocity: np.ndarray) -> np.ndarray:
     return np.where(match.lane >= 0, c * velocity[..., 1] - s * velocity[..., 0], 0.0)
 
 
-def lane_change_labels(match: LaneMatch, relation: np.ndarray, kin: Kinematics, valid: np.ndarray, dt: float,
+def _adjacent_lane_gap(index: LaneIndex, match: LaneMatch, kin: Kinematics, agent: np.ndarray, frame: np.ndarray,
+                       side: np.ndarray, cfg: LabelConfig) -> np.ndarray:
+    """Distance [m] from the bound lane's centreline to the nearest lane on ``side`` [S] (+1 left) of agent
+    ``agent`` [S] at ``frame`` [S]: a lane within matching reach, running within ``lc_max_lane_angle_deg`` of
+    the bound one and >= ``lc_min_lane_gap`` beside it; inf where there is none. Float64 [S]."""
+    if agent.size == 0:
+        return np.zeros(0)
+    lane, _, lat, lane_heading = lane_candidates(index, kin.xy[agent, frame], kin.heading[agent, frame], cfg.matching)
+    bound = match.lane[agent, frame][:, None]  # [S, 1]
+    gap = side[:, None] * (match.offset[agent, frame][:, None] - lat)  # [S, C], centreline to centreline
+    parallel = np.abs(wrap_angle(lane_heading - match.lane_heading[agent, frame][:, None])) <= \
+        np.radians(cfg.lc_max_lane_angle_deg)
+    ok = (lane >= 0) & (lane != bound) & (gap >= cfg.lc_min_lane_gap) & parallel
+    return np.where(ok, gap, np.inf).min(axis=1)
+
+
+def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, valid: np.ndarray, dt: float,
                        cfg: LabelConfig) -> np.ndarray:
     """LEFT/RIGHT_LANE_CHANGE on maneuver frames, KEEP_LANE elsewhere. int8 [N, T]."""
     lane, offset = match.lane, match.offset  # [N, T]
@@ -40,35 +56,45 @@ def lane_change_labels(match: LaneMatch, relation: np.ndarray, kin: Kinematics, 
     switch = (a >= 0) & (b >= 0) & (a != b)
     agent, f = np.nonzero(switch)  # the new lane holds from frame f + 1
     f = f + 1
-    rel = relation[lane[agent, f - 1], lane[agent, f]]
+    rel = index.relation[lane[agent, f - 1], lane[agent, f]]
     gap = offset[agent, f - 1] - offset[agent, f]  # [S], left positive
     angle = np.abs(wrap_angle(match.lane_heading[agent, f] - match.lane_heading[agent, f - 1]))
     ok = np.isin(rel, _LATERAL) & (np.abs(gap) >= cfg.lc_min_lane_gap) & \
         (angle <= np.radians(cfg.lc_max_lane_angle_deg))
     agent, f, side = agent[ok], f[ok], np.sign(gap[ok]).astype(np.int64)
-    if agent.size == 0:
-        return out
 
     v_lat = lateral_speed(match, kin.velocity)  # [N, T]
     slow = valid & ~kin.moving  # a stop pauses a maneuver without ending it
     seg_start, seg_end = run_bounds(valid)
-    t = lane.shape[1]
+    n, t = lane.shape
     for s, code in ((1, MetaAction.LEFT_LANE_CHANGE), (-1, MetaAction.RIGHT_LANE_CHANGE)):
-        pick = side == s
-        if not pick.any():
-            continue
         towards = s * v_lat
         moving = (towards >= cfg.lc_lat_speed) | ((np.abs(offset) > cfg.eps_d) & (towards > 0))  # [N, T]
-        moving = bridge(moving, slow)
+        moving = bridge(moving, slow) & valid
         run_start, run_end = run_bounds(moving)
+        csum = np.concatenate([np.zeros((n, 1)), np.cumsum(towards, axis=1)], axis=1) * dt  # [N, T+1]
+        pick = side == s
         ag, fr = agent[pick], f[pick]
         start = np.where(moving[ag, fr - 1], run_start[ag, fr - 1], fr - 1)
         end = np.where(moving[ag, fr], run_end[ag, fr], fr + 1)
         start = np.maximum(start, fr - cfg.lc_max_half_frames)
         end = np.minimum(end, np.minimum(fr + cfg.lc_max_half_frames, t))
-        csum = np.concatenate([np.zeros((lane.shape[0], 1)), np.cumsum(towards, axis=1)], axis=1) * dt
         shift = csum[ag, end] - csum[ag, start]  # [S], lateral displacement towards the side
         cut = (start <= seg_start[ag, fr]) | (end >= seg_end[ag, fr])  # the track starts / ends mid-maneuver
         keep = shift >= cfg.d_min * np.where(cut, cfg.lc_cut_shift_fraction, 1.0)
         out[paint(lane.shape, ag[keep], start[keep], end[keep])] = code
+
+        # Without a switch of the bound lane: the window ends before the centre crosses, or the car stays
+        # straddling the boundary; d_min of motion towards a lane beside the bound one is a lane change.
+        runs = find_runs(moving)
+        r_ag, r_start, r_end = runs.agent[runs.value], runs.start[runs.value], runs.end[runs.value]
+        r_start = np.maximum(r_start, r_end - 2 * cfg.lc_max_half_frames)
+        shift = csum[r_ag, r_end] - csum[r_ag, r_start]
+        big = (shift >= cfg.d_min) & (lane[r_ag, r_end - 1] >= 0)
+        r_ag, r_start, r_end = r_ag[big], r_start[big], r_end[big]
+        gap = _adjacent_lane_gap(index, match, kin, r_ag, r_end - 1, np.full(r_ag.shape, s), cfg)  # [S']
+        cut = (r_start <= seg_start[r_ag, r_end - 1]) | (r_end >= seg_end[r_ag, r_end - 1])
+        at_boundary = s * offset[r_ag, r_end - 1] >= np.minimum(cfg.d_min, gap / 2)  # |d_y| > d_min, or the edge
+        keep = np.isfinite(gap) & (cut | at_boundary)
+        out[paint(lane.shape, r_ag[keep], r_start[keep], r_end[keep])] = code
     return out

@@ -91,7 +91,7 @@ def _heading_weight(cfg: MatchingConfig) -> float:
     return cfg.sigma_d / np.radians(cfg.sigma_heading_deg)
 
 
-def _candidates(index: LaneIndex, xy: np.ndarray, heading: np.ndarray, cfg: MatchingConfig
+def lane_candidates(index: LaneIndex, xy: np.ndarray, heading: np.ndarray, cfg: MatchingConfig
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Up to ``max_candidates`` lanes per query point, best first.
 
@@ -182,7 +182,7 @@ def match_lanes(index: LaneIndex, state: np.ndarray, valid: np.ndarray, cfg: Mat
     lane_heading = np.zeros((n, t, c))
     if index.num_lanes and valid.any():
         xy = state[valid][:, [X, Y]].astype(np.float64)  # [M, 2]
-        found = _candidates(index, xy, state[valid][:, HEADING].astype(np.float64), cfg)
+        found = lane_candidates(index, xy, state[valid][:, HEADING].astype(np.float64), cfg)
         lane[valid], cost[valid], lat[valid], lane_heading[valid] = found
     num = index.num_lanes
     state_lane = np.concatenate([np.where(lane >= 0, lane, num), np.full((n, t, 1), num)], axis=2)  # [N, T, S]

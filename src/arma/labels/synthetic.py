@@ -37,12 +37,12 @@ AGENTS = ("keep", "left_lc", "right_lc", "right_turn", "left_turn", "u_turn", "s
 CONN_DIR = {"J_S0": 1, "J_S1": 1, "J_L": 2, "J_R": 3, "J_U": 4}
 
 
-def _line(p0: tuple[float, float], p1: tuple[float, float], step: float = 2.0) -> np.ndarray:
+def line(p0: tuple[float, float], p1: tuple[float, float], step: float = 2.0) -> np.ndarray:
     n = max(int(np.ceil(np.hypot(p1[0] - p0[0], p1[1] - p0[1]) / step)), 1) + 1
     return np.linspace(p0, p1, n)
 
 
-def _arc(center: tuple[float, float], radius: float, a0: float, a1: float, n: int = 24) -> np.ndarray:
+def arc(center: tuple[float, float], radius: float, a0: float, a1: float, n: int = 24) -> np.ndarray:
     a = np.linspace(a0, a1, n)
     return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], axis=1)
 
@@ -50,18 +50,18 @@ def _arc(center: tuple[float, float], radius: float, a0: float, a1: float, n: in
 def _lanes() -> dict[str, np.ndarray]:
     r_right, r_left, r_u = 10.0, 16.5, 3.0
     return {
-        "A0": _line((-300.0, 0.0), (0.0, 0.0)),
-        "A1": _line((-300.0, W), (0.0, W)),
-        "J_S0": _line((0.0, 0.0), (20.0, 0.0)),
-        "J_S1": _line((0.0, W), (20.0, W)),
-        "B0": _line((20.0, 0.0), (300.0, 0.0)),
-        "B1": _line((20.0, W), (300.0, W)),
-        "J_R": _arc((0.0, -r_right), r_right, np.pi / 2, 0.0),
-        "S0": _line((r_right, -r_right), (r_right, -300.0)),
-        "J_L": _arc((0.0, W + r_left), r_left, -np.pi / 2, 0.0),
-        "N1": _line((r_left, W + r_left), (r_left, 300.0)),
-        "J_U": _arc((0.0, W + r_u), r_u, -np.pi / 2, np.pi / 2),
-        "W1": _line((0.0, W + 2 * r_u), (-300.0, W + 2 * r_u)),
+        "A0": line((-300.0, 0.0), (0.0, 0.0)),
+        "A1": line((-300.0, W), (0.0, W)),
+        "J_S0": line((0.0, 0.0), (20.0, 0.0)),
+        "J_S1": line((0.0, W), (20.0, W)),
+        "B0": line((20.0, 0.0), (300.0, 0.0)),
+        "B1": line((20.0, W), (300.0, W)),
+        "J_R": arc((0.0, -r_right), r_right, np.pi / 2, 0.0),
+        "S0": line((r_right, -r_right), (r_right, -300.0)),
+        "J_L": arc((0.0, W + r_left), r_left, -np.pi / 2, 0.0),
+        "N1": line((r_left, W + r_left), (r_left, 300.0)),
+        "J_U": arc((0.0, W + r_u), r_u, -np.pi / 2, np.pi / 2),
+        "W1": line((0.0, W + 2 * r_u), (-300.0, W + 2 * r_u)),
     }
 
 
@@ -72,7 +72,7 @@ _ROUTES = {"right_turn": ("A0", "J_R", "S0"), "left_turn": ("A1", "J_L", "N1"), 
 _SPEED = {"right_turn": 8.0, "left_turn": 8.0, "u_turn": 4.0}
 
 
-def _along(polylines: list[np.ndarray], s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def along(polylines: list[np.ndarray], s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions [T, 2], headings [T] and piece index [T] at arc lengths ``s`` [T] along joined pieces."""
     pts = np.concatenate([p if i == 0 else p[1:] for i, p in enumerate(polylines)])
     piece = np.concatenate([np.full(len(p) - (i > 0), i) for i, p in enumerate(polylines)])
@@ -128,7 +128,7 @@ def maneuver_scene() -> Scene:
         route = _ROUTES[name]
         v = _SPEED[name]
         s = 300.0 - v * JUNCTION_FRAME * DT + v * t
-        xy[i], heading[i], piece = _along([lanes[r] for r in route], s)
+        xy[i], heading[i], piece = along([lanes[r] for r in route], s)
         speed[i] = v
         on_lane[i] = np.asarray([lane_id[r] for r in route])[piece]
         conn_dir[i] = np.where(piece == 1, CONN_DIR[route[1]], 0)
@@ -186,4 +186,47 @@ def maneuver_scene() -> Scene:
         signal_stop_point=np.zeros((0, 3), np.float32),
         extras={"sumo_lane_id": on_lane, "sumo_lc_event": lc_event, "sumo_lc_maneuver": lc_maneuver,
                 "sumo_conn_dir": conn_dir},
+    )
+
+
+def track_scene(lanes: dict[str, np.ndarray], xy: np.ndarray, heading: np.ndarray | None = None,
+                exits: dict[str, list[str]] | None = None, lefts: dict[str, list[str]] | None = None,
+                valid: np.ndarray | None = None) -> Scene:
+    """A one-vehicle scene on hand-made lanes (test fixture).
+
+    ``lanes``: name -> centreline [n, 2]; ``xy`` [T, 2] the vehicle's box centre per frame (T = len(xy), 0.1 s
+    apart); ``heading`` [T] defaults to the direction of motion; ``exits`` / ``lefts``: lane graph by name.
+    """
+    t = xy.shape[0]
+    d = np.gradient(xy, DT, axis=0)  # [T, 2]
+    if heading is None:
+        heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    speed = np.hypot(d[:, 0], d[:, 1])
+    names = list(lanes)
+    lane_id = {name: 2000 + i for i, name in enumerate(names)}
+    exits, lefts = exits or {}, lefts or {}
+    entries = {k: [a for a, outs in exits.items() if k in outs] for k in names}
+    rights = {k: [a for a, ls in lefts.items() if k in ls] for k in names}
+
+    def ids(table: dict[str, list[str]]) -> IdLists:
+        return IdLists.from_lists([[lane_id[x] for x in table.get(k, [])] for k in names])
+
+    state = np.zeros((1, t, 9), np.float32)
+    state[0, :, X], state[0, :, Y], state[0, :, HEADING] = xy[:, 0], xy[:, 1], heading
+    state[0, :, VX], state[0, :, VY] = speed * np.cos(heading), speed * np.sin(heading)
+    state[0, :, LENGTH], state[0, :, WIDTH], state[0, :, HEIGHT] = 4.5, 1.9, 1.6
+    points = [np.concatenate([lanes[k], np.zeros((len(lanes[k]), 1))], axis=1) for k in names]
+    k = len(names)
+    return Scene(
+        scenario_id="labels-track", timestamps=np.arange(t) * DT, current_index=min(10, t - 1),
+        agent_id=np.ones(1, np.int64), agent_type=np.full(1, AgentType.VEHICLE, np.int8), agent_state=state,
+        agent_valid=np.ones((1, t), bool) if valid is None else valid.reshape(1, t), ego_index=0,
+        predict_index=np.zeros(1, np.int64), interest_index=np.zeros(0, np.int64),
+        map_points=(np.concatenate(points) if points else np.zeros((0, 3))).astype(np.float32),
+        map_offsets=np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int64),
+        map_id=np.asarray([lane_id[x] for x in names], np.int64),
+        map_type=np.full(k, MapType.LANE_SURFACE_STREET, np.int16), map_speed_limit=np.full(k, 13.9, np.float32),
+        map_entry=ids(entries), map_exit=ids(exits), map_left=ids(lefts), map_right=ids(rights),
+        map_stop_lanes=IdLists.empty(k), signal_lane_id=np.zeros(0, np.int64),
+        signal_state=np.zeros((t, 0), np.int8), signal_stop_point=np.zeros((0, 3), np.float32), extras={},
     )

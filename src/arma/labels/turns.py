@@ -1,18 +1,28 @@
-"""Turns and U-turns: runs of unidirectional curvature with enough heading change (paper App. C).
+"""Turns and U-turns: stretches of one curvature sign judged by the heading change they show (paper App. C).
 
 A frame is curved when the agent moves at a trusted speed and |kappa| >= eps_kappa (else it is
-straight, the paper's keep-lane curvature). A run of one sign is a turn when its heading change
-is >= theta_min and its peak |kappa| >= kappa_min, a U-turn when the heading change is within
-alpha of 180 deg and the peak exceeds kappa_max (a sharper run without a U-turn's heading change
-stays a turn). Slow frames, and straight or opposite-sign stretches of at most
-``turn_gap_frames`` frames, inside a run of one curvature sign neither end nor break it (a left
-turn with a stop for oncoming traffic stays one turn; a one-frame curvature glitch in a tight
-U-turn does not split it).
+straight, the paper's keep-lane curvature). Slow frames, and straight or opposite-sign stretches of at most
+``turn_gap_frames`` frames, inside a run of one curvature sign neither end nor break it (a left turn with a
+stop for oncoming traffic stays one turn; a one-frame curvature glitch in a tight U-turn does not split it).
+Runs of one sign separated only by a straight piece of at most ``turn_merge_gap_m`` metres travelled are one
+curved stretch (junction lanes are often two arcs with a straight between them: an 18 deg and a 14 deg arc
+make one 32 deg stretch, not two runs under ``theta_min``).
 
-The heading change is measured over the whole run, not over W_t (a 1 s window can never hold a
-U-turn's 180 deg). When the agent is bound to lanes at both ends of the run and those run
-within theta_min of each other, the lane direction change is used instead: a turn changes the lane direction, while the
-yaw back to the lane direction at the end of a slow lane change does not.
+A stretch is judged by the heading change visible in the track over it and the slow frames just before and
+after it (the vehicle's heading, unwrapped; a car creeping out of a turnaround has turned on the spot; a 1 s
+window W_t can never hold a U-turn's 180 deg):
+- a turn when it is >= theta_min and the peak |kappa| >= kappa_min; the side is the curvature sign. A partial
+  turn (SUMO's 30-75 deg 'L' / 'R' connections) is a turn exactly when it shows >= theta_min: no threshold
+  reproduces SUMO's own codes, which call 28-44 deg connections straight or partial alike.
+- a U-turn when the peak |kappa| exceeds kappa_max and the path reverses: the heading change is within
+  ``alpha_deg`` of 180 deg, or the stretch is cut by the track's start or end after >= ``uturn_cut_min_deg``
+  and at its cut end a lane runs within ``uturn_lane_alpha_deg`` of the reverse of the heading at its other
+  end (the car heads back toward the lane of opposite direction). A stretch whose two ends are bound to lanes
+  away from the track's ends is a U-turn only when those lanes are within ``uturn_lane_alpha_deg`` of
+  opposite (a 150 deg left turn into an acute junction is no U-turn).
+- when both ends are bound to lanes, inside the track, that run within theta_min of each other, the stretch
+  is no turn: a turn changes the lane direction, the yaw back to the lane at the end of a slow lane change
+  does not. At the track's ends the lane direction is not used (the lane seen there lags the visible turn).
 Sign convention: counter-clockwise (left) is positive. The paper's text states the opposite
 sign for turns (kappa < 0 = left turn), a frame with y pointing the other way; the classes are
 the same.
@@ -24,9 +34,9 @@ import numpy as np
 
 from arma.labels.config import LabelConfig
 from arma.labels.features import Kinematics, wrap_angle
-from arma.labels.lane_matching import LaneMatch
+from arma.labels.lane_matching import LaneIndex, LaneMatch, lane_candidates
 from arma.labels.meta_action import MetaAction
-from arma.labels.runs import find_runs
+from arma.labels.runs import find_runs, run_bounds
 
 _TRANSPARENT = 2  # slow frame or short straight gap: takes the sign of the run around it
 
@@ -45,7 +55,36 @@ def _fill_transparent(sign: np.ndarray) -> np.ndarray:
     return np.where(solid, sign, filled)
 
 
-def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, cfg: LabelConfig) -> np.ndarray:
+def _merge_short_straights(sign: np.ndarray, path: np.ndarray, max_gap_m: float) -> np.ndarray:
+    """Straight runs (0) between two runs of one curvature sign take that sign when the agent travels at most
+    ``max_gap_m`` over them (``path`` [N, T], m). [N, T]."""
+    runs = find_runs(sign)
+    r = runs.value.shape[0]
+    if r < 3:
+        return sign
+    prev, nxt = np.arange(r) - 1, np.arange(r) + 1
+    prev[0], nxt[-1] = 0, r - 1
+    same_agent = (runs.agent[prev] == runs.agent) & (runs.agent[nxt] == runs.agent) & (prev != np.arange(r)) & \
+        (nxt != np.arange(r))
+    side = runs.value[prev]
+    gap = path[runs.agent, runs.end - 1] - path[runs.agent, np.maximum(runs.start - 1, 0)]  # [R], m
+    merge = (runs.value == 0) & same_agent & (np.abs(side) == 1) & (runs.value[nxt] == side) & (gap <= max_gap_m)
+    value = np.where(merge, side, runs.value).astype(sign.dtype)
+    return np.repeat(value, runs.length).reshape(sign.shape)
+
+
+def _reverse_lane_near(index: LaneIndex, xy: np.ndarray, heading: np.ndarray, cfg: LabelConfig) -> np.ndarray:
+    """Whether a lane within matching reach of ``xy`` [R, 2] runs within ``uturn_lane_alpha_deg`` of ``heading``
+    [R]. Bool [R]."""
+    if xy.shape[0] == 0 or index.num_lanes == 0:
+        return np.zeros(xy.shape[0], bool)
+    lane, _, _, lane_heading = lane_candidates(index, xy, heading, cfg.matching)  # [R, C]
+    close = np.abs(wrap_angle(lane_heading - heading[:, None])) <= np.radians(cfg.uturn_lane_alpha_deg)
+    return ((lane >= 0) & close).any(axis=1)
+
+
+def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, index: LaneIndex,
+                cfg: LabelConfig) -> np.ndarray:
     """TURN_* / *_U_TURN on turn frames, KEEP_LANE elsewhere. int8 [N, T]."""
     kappa = kin.curvature  # [N, T]
     curved = kin.moving & (np.abs(kappa) >= cfg.eps_kappa)
@@ -56,20 +95,41 @@ def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, cfg: Label
     short_gap = (np.abs(gaps.value) <= 1) & (gaps.length <= cfg.turn_gap_frames)  # straight or a sign glitch
     sign = np.repeat(np.where(short_gap, _TRANSPARENT, gaps.value), gaps.length).reshape(sign.shape)
     sign = _fill_transparent(sign)
+    sign = _merge_short_straights(sign, kin.path, cfg.turn_merge_gap_m)
 
     runs = find_runs(sign)
     turn = (runs.value == 1) | (runs.value == -1)
     agent, start, end, side = runs.agent[turn], runs.start[turn], runs.end[turn], runs.value[turn]
-    first, last = start, end - 1
+    slow_start, slow_end = run_bounds(valid & ~kin.moving)  # the agent turns on the spot while creeping, too
+    before, after = np.maximum(start - 1, 0), np.minimum(end, sign.shape[1] - 1)
+    slow = valid & ~kin.moving
+    first = np.where((start > 0) & slow[agent, before], slow_start[agent, before], start)
+    last = np.where((end < sign.shape[1]) & slow[agent, after], slow_end[agent, after] - 1, end - 1)
+    seg_start, seg_end = run_bounds(valid)
+    cut_start = first <= seg_start[agent, first]  # the track starts inside the stretch
+    cut_end = last + 1 >= seg_end[agent, first]
     theta_min, alpha = np.radians(cfg.theta_min_deg), np.radians(cfg.alpha_deg)
-    dtheta = kin.heading[agent, last] - kin.heading[agent, first]  # [R]
-    bound = (match.lane[agent, first] >= 0) & (match.lane[agent, last] >= 0)
-    lane_dtheta = wrap_angle(match.lane_heading[agent, last] - match.lane_heading[agent, first])
-    dtheta = side * np.where(bound & (np.abs(lane_dtheta) < theta_min), lane_dtheta, dtheta)  # along kappa
+    lane_alpha = np.radians(cfg.uturn_lane_alpha_deg)
+    dtheta = side * (kin.heading[agent, last] - kin.heading[agent, first])  # [R], visible, along kappa
+    bound = (match.lane[agent, first] >= 0) & (match.lane[agent, last] >= 0) & ~cut_start & ~cut_end
+    lane_dtheta = np.abs(wrap_angle(match.lane_heading[agent, last] - match.lane_heading[agent, first]))  # [0, pi]
     peak_all = np.maximum.reduceat(np.abs(kappa).reshape(-1), runs.agent * sign.shape[1] + runs.start)  # [R]
     peak = peak_all[turn]
-    is_uturn = (np.abs(dtheta - np.pi) <= alpha) & (peak > cfg.kappa_max)
-    is_turn = (dtheta >= theta_min) & (peak >= cfg.kappa_min)
+
+    tight = peak > cfg.kappa_max
+    reversed_lanes = lane_dtheta >= np.pi - lane_alpha
+    is_uturn = tight & np.where(bound, reversed_lanes & (dtheta >= np.radians(cfg.uturn_cut_min_deg)),
+                                np.abs(dtheta - np.pi) <= alpha)
+    cut = (cut_start ^ cut_end) & tight & ~is_uturn & (dtheta >= np.radians(cfg.uturn_cut_min_deg))
+    if cut.any():  # heading back toward the lane of opposite direction at the cut end
+        k = np.flatnonzero(cut)
+        at = np.where(cut_end[k], last[k], first[k])
+        other = np.where(cut_end[k], first[k], last[k])
+        xy = kin.xy[agent[k], at]  # [K, 2]
+        back = kin.heading[agent[k], other] + np.pi
+        is_uturn[k] = _reverse_lane_near(index, xy, back, cfg)
+    lane_says_straight = bound & (lane_dtheta < theta_min)
+    is_turn = (dtheta >= theta_min) & (peak >= cfg.kappa_min) & ~lane_says_straight
     left = side > 0
     code = np.where(is_uturn, np.where(left, MetaAction.LEFT_U_TURN, MetaAction.RIGHT_U_TURN),
                     np.where(left, MetaAction.TURN_LEFT, MetaAction.TURN_RIGHT))

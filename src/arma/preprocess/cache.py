@@ -1,8 +1,9 @@
 """The preprocessing cache: one ``.npz`` sample per scene, in shards mirroring the scene shards.
 
 ``<split>/cache-<key>/shard-XXXXX/`` with ``_SUCCESS.json`` markers, where
-``key`` hashes the ``tokens``, ``labels`` and ``preprocess`` config: changing
-any of them writes a new cache beside the old one instead of mixing the two.
+``key`` hashes the ``tokens``, ``labels`` and ``preprocess`` config and the labeler's version
+(:data:`arma.labels.LABELER_VERSION`): changing any of them writes a new cache beside the old one instead of
+mixing the two.
 The resolved config is saved as ``cache-<key>/config.yaml``.
 """
 
@@ -23,6 +24,7 @@ from arma.data.scene import Scene
 from arma.data.split import ShardWriter, done_shards, read_shard_summary, shard_done, shard_members
 from arma.kinematics import ActionVocab, tokens_config
 from arma.labels import label_config
+from arma.labels import labeler as _labeler
 from arma.preprocess.map_tokens import MapTokenConfig
 from arma.preprocess.sample import SelectionConfig, build_samples
 from arma.utils.atomic import write_bytes_atomic
@@ -35,7 +37,8 @@ CACHE_FORMAT_VERSION = 1
 def cache_config(cfg: DictConfig) -> DictConfig:
     """The part of the config a cache depends on."""
     groups = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in CACHE_GROUPS}
-    return OmegaConf.create({"format_version": CACHE_FORMAT_VERSION, **groups})
+    return OmegaConf.create({"format_version": CACHE_FORMAT_VERSION, "labeler_version": _labeler.LABELER_VERSION,
+                             **groups})
 
 
 def cache_key(cfg: DictConfig) -> str:
