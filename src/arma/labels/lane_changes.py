@@ -67,6 +67,9 @@ def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, vali
     slow = valid & ~kin.moving  # a stop pauses a maneuver without ending it
     seg_start, seg_end = run_bounds(valid)
     n, t = lane.shape
+    frames = np.broadcast_to(np.arange(t), (n, t))
+    # The maneuver is cut where the track ends, or where the agent stops and does not move again within it.
+    last_move = np.max(np.where(kin.moving, frames, -1), axis=1)  # [N], the agent's last moving frame
     for s, code in ((1, MetaAction.LEFT_LANE_CHANGE), (-1, MetaAction.RIGHT_LANE_CHANGE)):
         towards = s * v_lat
         moving = (towards >= cfg.lc_lat_speed) | ((np.abs(offset) > cfg.eps_d) & (towards > 0))  # [N, T]
@@ -80,7 +83,7 @@ def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, vali
         start = np.maximum(start, fr - cfg.lc_max_half_frames)
         end = np.minimum(end, np.minimum(fr + cfg.lc_max_half_frames, t))
         shift = csum[ag, end] - csum[ag, start]  # [S], lateral displacement towards the side
-        cut = (start <= seg_start[ag, fr]) | (end >= seg_end[ag, fr])  # the track starts / ends mid-maneuver
+        cut = (start <= seg_start[ag, fr]) | (end >= seg_end[ag, fr]) | (end > last_move[ag])  # ends mid-maneuver
         keep = shift >= cfg.d_min * np.where(cut, cfg.lc_cut_shift_fraction, 1.0)
         out[paint(lane.shape, ag[keep], start[keep], end[keep])] = code
 
@@ -89,11 +92,11 @@ def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, vali
         runs = find_runs(moving)
         r_ag, r_start, r_end = runs.agent[runs.value], runs.start[runs.value], runs.end[runs.value]
         r_start = np.maximum(r_start, r_end - 2 * cfg.lc_max_half_frames)
-        shift = csum[r_ag, r_end] - csum[r_ag, r_start]
-        big = (shift >= cfg.d_min) & (lane[r_ag, r_end - 1] >= 0)
-        r_ag, r_start, r_end = r_ag[big], r_start[big], r_end[big]
+        shift = s * offset[r_ag, r_end - 1] - np.maximum(s * offset[r_ag, r_start], 0.0)  # from the lane centre out
+        cut = (r_start <= seg_start[r_ag, r_end - 1]) | (r_end >= seg_end[r_ag, r_end - 1]) | (r_end > last_move[r_ag])
+        big = (shift >= cfg.d_min * np.where(cut, cfg.lc_cut_shift_fraction, 1.0)) & (lane[r_ag, r_end - 1] >= 0)
+        r_ag, r_start, r_end, cut = r_ag[big], r_start[big], r_end[big], cut[big]
         gap = _adjacent_lane_gap(index, match, kin, r_ag, r_end - 1, np.full(r_ag.shape, s), cfg)  # [S']
-        cut = (r_start <= seg_start[r_ag, r_end - 1]) | (r_end >= seg_end[r_ag, r_end - 1])
         at_boundary = s * offset[r_ag, r_end - 1] >= np.minimum(cfg.d_min, gap / 2)  # |d_y| > d_min, or the edge
         keep = np.isfinite(gap) & (cut | at_boundary)
         out[paint(lane.shape, r_ag[keep], r_start[keep], r_end[keep])] = code
