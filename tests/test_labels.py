@@ -247,8 +247,8 @@ def test_uturn_cut_by_the_window(cut):
     labels = label_meta_actions(scene)[0]
     assert maneuvers(labels) == [M.LEFT_U_TURN], (cut, events(labels))
     assert maneuvers(label_meta_actions(scene, {"uturn_cut_min_deg": 179.0})[0]) == [M.TURN_LEFT]
-    gone = "west" if cut == "end" else "east"  # no lane of opposite direction at the cut end: a left turn
-    scene = track_scene({k: p for k, p in lanes.items() if k != gone}, xy)
+    kept = "east" if cut == "end" else "west"  # no lane of opposite direction where it would land: a left turn
+    scene = track_scene({kept: lanes[kept]}, xy)
     assert maneuvers(label_meta_actions(scene)[0]) == [M.TURN_LEFT], cut
 
 

@@ -93,6 +93,9 @@ validation:
   gt_turn_deg: [30.0, 45.0]
   # angle: a turnaround is a U-turn when at least this much [deg] of it is visible, else "don't care".
   gt_uturn_min_deg: 90.0
+  # angle: any passage reversing the heading by at least this [deg] is a U-turn (paper's alpha = 15 deg off 180),
+  # whatever SUMO's code (it codes a connection onto an antiparallel edge that is not the road's reverse 'l').
+  gt_reversal_deg: 165.0
   # Lane-change events without a maneuver span get +-this many frames around the switch.
   gt_lc_event_half_frames: 15
   # GT maneuver events shorter than this that touch a track's first / last frame are "don't care".

@@ -49,6 +49,7 @@ class ValidationConfig:
     gt_partial_turn: str = "angle"
     gt_turn_deg: tuple[float, float] = (30.0, 45.0)
     gt_uturn_min_deg: float = 90.0
+    gt_reversal_deg: float = 165.0
     gt_lc_event_half_frames: int = 15
     gt_min_boundary_frames: int = 10
     gt_ignore_unfinished_turns: bool = True

@@ -16,8 +16,9 @@ window W_t can never hold a U-turn's 180 deg):
   reproduces SUMO's own codes, which call 28-44 deg connections straight or partial alike.
 - a U-turn when the peak |kappa| exceeds kappa_max and the path reverses: the heading change is within
   ``alpha_deg`` of 180 deg, or the stretch is cut by the track's start or end after >= ``uturn_cut_min_deg``
-  and at its cut end a lane runs within ``uturn_lane_alpha_deg`` of the reverse of the heading at its other
-  end (the car heads back toward the lane of opposite direction). A stretch whose two ends are bound to lanes
+  and a lane runs within ``uturn_lane_alpha_deg`` of the reverse of the heading at its uncut end where a U-turn
+  of the radius seen would land (two radii beside that end, toward the turn): the car heads back toward the lane
+  of opposite direction. A stretch whose two ends are bound to lanes
   away from the track's ends is a U-turn only when those lanes are within ``uturn_lane_alpha_deg`` of
   opposite (a 150 deg left turn into an acute junction is no U-turn).
 - when both ends are bound to lanes, inside the track, that run within theta_min of each other, the stretch
@@ -106,12 +107,13 @@ def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, index: Lan
     first = np.where((start > 0) & slow[agent, before], slow_start[agent, before], start)
     last = np.where((end < sign.shape[1]) & slow[agent, after], slow_end[agent, after] - 1, end - 1)
     seg_start, seg_end = run_bounds(valid)
-    cut_start = first <= seg_start[agent, first]  # the track starts inside the stretch
-    cut_end = last + 1 >= seg_end[agent, first]
+    touches = (first <= seg_start[agent, first]) | (last + 1 >= seg_end[agent, first])  # slow ends included
+    cut_start = start <= seg_start[agent, first]  # the track starts / ends while the agent still turns
+    cut_end = end >= seg_end[agent, first]
     theta_min, alpha = np.radians(cfg.theta_min_deg), np.radians(cfg.alpha_deg)
     lane_alpha = np.radians(cfg.uturn_lane_alpha_deg)
     dtheta = side * (kin.heading[agent, last] - kin.heading[agent, first])  # [R], visible, along kappa
-    bound = (match.lane[agent, first] >= 0) & (match.lane[agent, last] >= 0) & ~cut_start & ~cut_end
+    bound = (match.lane[agent, first] >= 0) & (match.lane[agent, last] >= 0) & ~touches
     lane_dtheta = np.abs(wrap_angle(match.lane_heading[agent, last] - match.lane_heading[agent, first]))  # [0, pi]
     peak_all = np.maximum.reduceat(np.abs(kappa).reshape(-1), runs.agent * sign.shape[1] + runs.start)  # [R]
     peak = peak_all[turn]
@@ -121,13 +123,14 @@ def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, index: Lan
     is_uturn = tight & np.where(bound, reversed_lanes & (dtheta >= np.radians(cfg.uturn_cut_min_deg)),
                                 np.abs(dtheta - np.pi) <= alpha)
     cut = (cut_start ^ cut_end) & tight & ~is_uturn & (dtheta >= np.radians(cfg.uturn_cut_min_deg))
-    if cut.any():  # heading back toward the lane of opposite direction at the cut end
+    if cut.any():  # is the lane of opposite direction where a U-turn of the radius seen would land?
         k = np.flatnonzero(cut)
-        at = np.where(cut_end[k], last[k], first[k])
-        other = np.where(cut_end[k], first[k], last[k])
-        xy = kin.xy[agent[k], at]  # [K, 2]
-        back = kin.heading[agent[k], other] + np.pi
-        is_uturn[k] = _reverse_lane_near(index, xy, back, cfg)
+        other = np.where(cut_end[k], first[k], last[k])  # the uncut end
+        radius = (kin.path[agent[k], last[k]] - kin.path[agent[k], first[k]]) / dtheta[k]  # [K], m
+        h = kin.heading[agent[k], other]
+        normal = side[k, None] * np.stack([-np.sin(h), np.cos(h)], axis=1)  # [K, 2], towards the turn
+        landing = kin.xy[agent[k], other] + 2.0 * radius[:, None] * normal
+        is_uturn[k] = _reverse_lane_near(index, landing, h + np.pi, cfg)
     lane_says_straight = bound & (lane_dtheta < theta_min)
     is_turn = (dtheta >= theta_min) & (peak >= cfg.kappa_min) & ~lane_says_straight
     left = side > 0

@@ -113,7 +113,9 @@ def passage_turning(scene: Scene, conn: np.ndarray, judged: np.ndarray) -> tuple
 def _turns_by_angle(scene: Scene, conn: np.ndarray, judged: np.ndarray, val: Any) -> tuple[np.ndarray, np.ndarray]:
     """Turn classes of junction passages by the visible heading change (``gt_partial_turn: angle``).
 
-    A turnaround ('t') is a U-turn when >= ``gt_uturn_min_deg`` of it is visible, else unclear. Any other passage
+    A turnaround ('t') is a U-turn when >= ``gt_uturn_min_deg`` of it is visible, else unclear; so is any passage
+    reversing the heading to within the paper's alpha (>= ``gt_reversal_deg``: SUMO codes a connection onto an
+    antiparallel edge that is not the road's own reverse 'l'). Any other passage
     is a turn (side by the sign) when it turns >= ``gt_turn_deg[1]``, keep lane below ``gt_turn_deg[0]`` and
     unclear in between, where SUMO codes connections of the same angle straight ('s') and partial turn ('L' / 'R')
     alike. Returns int8 [N, T] classes (KEEP_LANE off turns) and the unclear frames, bool [N, T].
@@ -121,7 +123,7 @@ def _turns_by_angle(scene: Scene, conn: np.ndarray, judged: np.ndarray, val: Any
     runs, turning = passage_turning(scene, conn, judged)
     lo, hi = np.radians(val.gt_turn_deg[0]), np.radians(val.gt_turn_deg[1])
     angle = np.abs(turning)
-    uturn = runs.value == CONN_TURNAROUND
+    uturn = (runs.value == CONN_TURNAROUND) | (angle >= np.radians(val.gt_reversal_deg))  # SUMO may code one 'l'
     code = np.where(turning > 0, MetaAction.TURN_LEFT, MetaAction.TURN_RIGHT)
     code = np.where(uturn, MetaAction.LEFT_U_TURN, np.where(angle >= hi, code, MetaAction.KEEP_LANE))
     unsure = np.where(uturn, angle < np.radians(val.gt_uturn_min_deg), (angle >= lo) & (angle < hi))
