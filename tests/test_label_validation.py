@@ -107,3 +107,19 @@ def test_cli(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "confusion" in printed and "left_lane_change" in printed
     assert json.loads(out.read_text())[str(tmp_path / "val")]["events"]["left_u_turn"]["recall"] == 1.0
+
+
+def test_generated_network_kind_is_scored(tmp_path, capsys):
+    """A tiny spider network (60 deg junctions) through the real netgenerate / SUMO / scene pipeline and the CLI."""
+    from arma.labels.network_kinds import default_data_config, generate_kind
+
+    d = default_data_config()
+    d.sim.duration, d.window.warmup, d.window.stride = 40.0, 25.0, 5.0
+    stats = generate_kind("spider", tmp_path / "spider", 1, seed=3, data_cfg=d)
+    assert stats[0]["scenes"] > 0 and stats[0]["kind"] == "spider" and "--spider" in stats[0]["netgenerate"]
+    assert generate_kind("spider", tmp_path / "spider", 1, seed=3, data_cfg=d)[0]["reused"]
+    reports = main([str(tmp_path / "spider"), "--out", str(tmp_path / "r.json")])
+    rep = reports[str(tmp_path / "spider")]
+    assert rep["scenes"] == stats[0]["scenes"] and rep["frame_accuracy"] > 0.8
+    assert rep["bad_input"]["scenes_without_lanes"] == 0
+    assert "== " in capsys.readouterr().out

@@ -3,9 +3,9 @@
 The default dataset (``conf/data/sumo.yaml``) draws square grids (3-5 junctions, 120-220 m blocks) and random
 networks with junction angles >= 60 deg and 90-220 m edges. The kinds here change the geometry the labeler sees:
 
-- ``spider``: radial networks with 6 arms (60 / 120 deg junctions) and 3 rings, 80-130 m apart;
-- ``rand_wide``: randomly grown networks with junction angles from 30 deg and 50-280 m edges;
-- ``grid_blocks``: rectangular grids of 60-90 m by 240-320 m blocks (short and long blocks);
+- ``spider``: radial networks with 6 arms (60 / 120 deg junctions) and 3 rings, 80-130 m apart, 2 lanes;
+- ``rand_wide``: randomly grown networks with junction angles from 30 deg, 50-280 m edges, 2-3 lanes;
+- ``grid_blocks``: rectangular grids of 60-90 m by 240-320 m blocks (short and long blocks), 2-3 lanes;
 - ``roundabout``: a 5-arm spider without its centre, whose inner ring SUMO makes a roundabout.
 
 Each network is simulated with the default demand, simulation and window settings (``conf/data/sumo.yaml``) and
@@ -63,8 +63,10 @@ class NetworkKind:
     lanes: tuple[int, int] = (1, 3)
 
 
-KINDS = {k.name: k for k in (NetworkKind("spider", _spider, (1, 2)), NetworkKind("rand_wide", _rand_wide),
-                             NetworkKind("grid_blocks", _grid_blocks), NetworkKind("roundabout", _roundabout, (1, 2)))}
+# Two or more lanes where lane changes are wanted (single-lane roads are the default dataset's too).
+KINDS = {k.name: k for k in (NetworkKind("spider", _spider, (2, 2)), NetworkKind("rand_wide", _rand_wide, (2, 3)),
+                             NetworkKind("grid_blocks", _grid_blocks, (2, 3)),
+                             NetworkKind("roundabout", _roundabout, (1, 2)))}
 
 
 @dataclass(frozen=True)
