@@ -88,7 +88,8 @@ def test_scene_without_lanes_is_counted():
 
     scene = maneuver_scene()
     rep = compare([dataclasses.replace(scene, map_type=np.full_like(scene.map_type, MapType.ROAD_EDGE_BOUNDARY))])
-    assert rep["bad_input"]["scenes_without_lanes"] == 1 and rep["bad_input"]["vehicles_without_lane"] == 7
+    vehicles = int((scene.agent_type == 1).sum())  # every vehicle, none bound to a lane
+    assert rep["bad_input"]["scenes_without_lanes"] == 1 and rep["bad_input"]["vehicles_without_lane"] == vehicles
 
 
 def test_missing_extras_is_a_clear_error():
