@@ -8,9 +8,10 @@ Runs of one sign separated only by a straight piece of at most ``turn_merge_gap_
 curved stretch (junction lanes are often two arcs with a straight between them: an 18 deg and a 14 deg arc
 make one 32 deg stretch, not two runs under ``theta_min``).
 
-A stretch is judged by the heading change visible in the track over it and the slow frames just before and
-after it (the vehicle's heading, unwrapped; a car creeping out of a turnaround has turned on the spot; a 1 s
-window W_t can never hold a U-turn's 180 deg):
+A stretch is judged by the heading change visible in the track over it and the frames just before and after
+it that neither move straight nor curve the other way (slow frames, arcs of its side too short to count: a car
+creeping out of a turnaround has turned on the spot); the vehicle's heading, unwrapped (a 1 s window W_t can
+never hold a U-turn's 180 deg):
 - a turn when it is >= theta_min and the peak |kappa| >= kappa_min; the side is the curvature sign. A partial
   turn (SUMO's 30-75 deg 'L' / 'R' connections) is a turn exactly when it shows >= theta_min: no threshold
   reproduces SUMO's own codes, which call 28-44 deg connections straight or partial alike.
@@ -101,11 +102,17 @@ def turn_labels(kin: Kinematics, valid: np.ndarray, match: LaneMatch, index: Lan
     runs = find_runs(sign)
     turn = (runs.value == 1) | (runs.value == -1)
     agent, start, end, side = runs.agent[turn], runs.start[turn], runs.end[turn], runs.value[turn]
-    slow_start, slow_end = run_bounds(valid & ~kin.moving)  # the agent turns on the spot while creeping, too
+    # The heading change counts from the last frame before the stretch that moves straight or curves the other way
+    # (the agent turns on the spot while creeping, and a short arc cut off by a crawl still turned it).
     before, after = np.maximum(start - 1, 0), np.minimum(end, sign.shape[1] - 1)
-    slow = valid & ~kin.moving
-    first = np.where((start > 0) & slow[agent, before], slow_start[agent, before], start)
-    last = np.where((end < sign.shape[1]) & slow[agent, after], slow_end[agent, after] - 1, end - 1)
+    first, last = start.copy(), end - 1
+    for s in (1, -1):
+        lead = valid & (~kin.moving | (curved & (np.sign(kappa) == s)))  # [N, T]
+        lead_start, lead_end = run_bounds(lead)
+        k = side == s
+        first[k] = np.where((start[k] > 0) & lead[agent[k], before[k]], lead_start[agent[k], before[k]], start[k])
+        last[k] = np.where((end[k] < sign.shape[1]) & lead[agent[k], after[k]], lead_end[agent[k], after[k]] - 1,
+                           end[k] - 1)
     seg_start, seg_end = run_bounds(valid)
     touches = (first <= seg_start[agent, first]) | (last + 1 >= seg_end[agent, first])  # slow ends included
     cut_start = start <= seg_start[agent, first]  # the track starts / ends while the agent still turns
