@@ -1,13 +1,15 @@
 """Validate the labeler against simulator ground truth (SUMO scenes' ``extras``).
 
 Ground truth per frame, same priority as the labeler: IGNORE (invalid / not a vehicle) >
-STATIONARY (speed < ``gt_stationary_speed``) > U-turn (junction connection 't'; left U-turn in
-right-hand traffic) > turn ('l' / 'r'; partial turns 'L' / 'R' per ``gt_partial_turn``) > lane
-change (SUMO's lateral maneuver span holding SUMO's lane switch, else +-``gt_lc_event_half_frames``
-around a switch outside every span; spans without a switch are "don't care") > keep lane.
-GT turn events cover only the junction-lane part of a turn. Maneuver events shorter than
+STATIONARY (speed < ``gt_stationary_speed``) > U-turn > turn > lane change (SUMO's lateral maneuver
+span holding SUMO's lane switch, else +-``gt_lc_event_half_frames`` around a switch outside every
+span; spans without a switch are "don't care") > keep lane. Turns (``gt_partial_turn``): ``angle``
+judges each junction passage by the heading change SUMO logged over its visible part (see
+:func:`passage_turning`, :func:`_turns_by_angle`); ``ignore`` / ``turn`` / ``keep_lane`` follow SUMO's
+connection codes ('l' / 'r' turns, 't' U-turns, partial 'L' / 'R' as named). GT turn events cover
+only the junction-lane part of a turn. Maneuver and stationary events shorter than
 ``gt_min_boundary_frames`` that touch the start or end of the track (too little trajectory to
-judge) become IGNORE, like ignored partial turns: "don't care" frames. With
+judge) become IGNORE, like unclear turns: "don't care" frames. With
 ``gt_ignore_unfinished_turns``, so do turn / U-turn events the agent does not finish inside its
 track (it waits in the junction until the window ends, or the window ends on the junction
 lane): the labeler only sees the window, and what it shows there is no turn yet.
@@ -19,7 +21,9 @@ oncoming traffic is one event). A predicted event is a true positive when it sha
 predicted event of its class shares that many frames with it. A predicted event that is not a
 true positive and touches a GT "don't care" frame is not counted.
 
-CLI: ``python -m arma.labels.validation <split_dir> [--out report.json] [--config labels.yaml]``.
+CLI: ``python -m arma.labels.validation [<split_dir> ...] [--kinds spider rand_wide grid_blocks roundabout | all]
+[--networks N] [--duration S] [--root DIR] [--out report.json] [--config labels.yaml]``: one table per split or
+generated network kind (:mod:`arma.labels.network_kinds`) and one over all of them, with the bad-input counts.
 """
 
 from __future__ import annotations
