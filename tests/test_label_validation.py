@@ -78,6 +78,18 @@ def test_compare_on_the_maneuver_scene():
         e = rep["events"][name]
         assert e["gt_events"] == 1 and e["precision"] == 1.0 and e["recall"] == 1.0, name
     assert rep["frame_accuracy"] > 0.9
+    assert rep["bad_input"] == {"scenes_without_lanes": 0, "vehicles_without_lane": 0, "vehicle_frames_without_lane": 0}
+
+
+def test_scene_without_lanes_is_counted():
+    import dataclasses
+
+    from arma.data.codes import MapType
+
+    scene = maneuver_scene()
+    rep = compare([dataclasses.replace(scene, map_type=np.full_like(scene.map_type, MapType.ROAD_EDGE_BOUNDARY))])
+    vehicles = int((scene.agent_type == 1).sum())  # every vehicle, none bound to a lane
+    assert rep["bad_input"]["scenes_without_lanes"] == 1 and rep["bad_input"]["vehicles_without_lane"] == vehicles
 
 
 def test_missing_extras_is_a_clear_error():
@@ -95,4 +107,20 @@ def test_cli(tmp_path, capsys):
     main([str(tmp_path / "val"), "--out", str(out)])
     printed = capsys.readouterr().out
     assert "confusion" in printed and "left_lane_change" in printed
-    assert json.loads(out.read_text())["events"]["left_u_turn"]["recall"] == 1.0
+    assert json.loads(out.read_text())[str(tmp_path / "val")]["events"]["left_u_turn"]["recall"] == 1.0
+
+
+def test_generated_network_kind_is_scored(tmp_path, capsys):
+    """A tiny spider network (60 deg junctions) through the real netgenerate / SUMO / scene pipeline and the CLI."""
+    from arma.labels.network_kinds import default_data_config, generate_kind
+
+    d = default_data_config()
+    d.sim.duration, d.window.warmup, d.window.stride = 40.0, 25.0, 5.0
+    stats = generate_kind("spider", tmp_path / "spider", 1, seed=3, data_cfg=d)
+    assert stats[0]["scenes"] > 0 and stats[0]["kind"] == "spider" and "--spider" in stats[0]["netgenerate"]
+    assert generate_kind("spider", tmp_path / "spider", 1, seed=3, data_cfg=d)[0]["reused"]
+    reports = main([str(tmp_path / "spider"), "--out", str(tmp_path / "r.json")])
+    rep = reports[str(tmp_path / "spider")]
+    assert rep["scenes"] == stats[0]["scenes"] and rep["frame_accuracy"] > 0.8
+    assert rep["bad_input"]["scenes_without_lanes"] == 0
+    assert "== " in capsys.readouterr().out
