@@ -7,6 +7,6 @@ train: [trainer.max_epochs=1, trainer.max_steps=8, loader.batch_size=4, loader.l
         loader.limit_scenes.val=8, speed.compile=false]
 variant_train: {}
 evaluate:
-  decision: [eval.limit_scenes=10, eval.num_rollouts=4]
+  decision: [eval.limit_scenes=5, eval.num_rollouts=4, eval.num_steps=40]
   realism: [eval.limit_scenes=2, eval.num_rollouts=4]
   intent: [eval.limit_scenes=10]
