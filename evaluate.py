@@ -7,8 +7,10 @@ from omegaconf import DictConfig
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
+    from arma.config import check_config
     from arma.evaluation.run import evaluate
 
+    check_config(cfg, "evaluate")  # a wrong type or unknown key fails here, naming it
     evaluate(cfg)
 
 

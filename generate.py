@@ -7,8 +7,10 @@ from omegaconf import DictConfig
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="generate")
 def main(cfg: DictConfig) -> None:
+    from arma.config import check_config
     from arma.evaluation.generate import run_generate
 
+    check_config(cfg, "generate")  # a wrong type or unknown key fails here, naming it
     run_generate(cfg)
 
 

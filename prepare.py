@@ -6,8 +6,10 @@ from omegaconf import DictConfig
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="prepare")
 def main(cfg: DictConfig) -> None:
+    from arma.config import check_config
     from arma.data.prepare import run_prepare
 
+    check_config(cfg, "prepare")  # a wrong type or unknown key fails here, naming it
     run_prepare(cfg)
 
 

@@ -6,8 +6,10 @@ from omegaconf import DictConfig
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
+    from arma.config import check_config
     from arma.training.run import train
 
+    check_config(cfg, "train")  # a wrong type or unknown key fails here, naming it
     train(cfg)
 
 

@@ -27,7 +27,8 @@ def worker(neighbors: int, iterations: int, threads: int) -> dict:
     from arma.models import FoundationModel, ModelConfig
     from arma.models.random_batch import RandomSceneSizes, random_batch
 
-    cfg = ModelConfig(map_neighbors=neighbors)
+    # the model the README's figures were measured with (ModelConfig's defaults before they became the YAML's)
+    cfg = ModelConfig(map_neighbors=neighbors, map_points=20, dropout=0.1, agent_feature_frequencies=0)
     sizes = RandomSceneSizes(scenes=SCENES, agents=AGENTS, frames=FRAMES, polylines=POLYLINES,
                              points=cfg.map_points, attr_dim=cfg.map_attr_dim)
     batch = random_batch(sizes, seed=0)

@@ -15,3 +15,4 @@ speed:
   compile: false               # compiling would take longer than the run
 trainer:
   max_epochs: 1
+  log_every_n_steps: 1         # a handful of batches per epoch: log every one

@@ -6,7 +6,7 @@ num_env_layers: 3
 num_time_layers: 3
 num_meta_layers: 3
 d_a: null                      # filled from the token vocabulary (tokens.vocab n_acc * n_yaw)
-d_c: 8
+d_c: null                      # filled from the meta-action classes (8, arma.labels.MetaAction)
 hist_ma: true                  # meta-action predictor sees the shifted past meta-actions
 map_points: ${preprocess.map.num_points}
 map_attr_dim: 2

@@ -1,5 +1,8 @@
 """Typed, validated sizes of the ARMA model (paper App. D.3: D = 64, 3 fusion and 3 temporal layers).
 
+The defaults are those of ``conf/model/arma.yaml`` (``d_a`` / ``d_c`` as train.py derives them; a test keeps them
+equal), so ``FoundationModel(ModelConfig())`` is the network ``python train.py`` builds.
+
 :func:`model_config` builds a :class:`ModelConfig` from a Hydra/OmegaConf node or any mapping;
 every check fails at construction with a :class:`ModelConfigError` that names the key.
 """
@@ -15,6 +18,7 @@ from omegaconf import OmegaConf
 
 from arma.data.codes import AgentType, MapType, SignalState
 from arma.data.scene import DT
+from arma.labels.meta_action import NUM_META_ACTIONS
 
 ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
 KEY_PREFIX = "model"
@@ -36,23 +40,23 @@ class ModelConfig:
     num_time_layers: int = 3  # L_time, Attn4 causal temporal layers
     num_meta_layers: int = 3  # Attn5 causal temporal layers of the meta-action predictor
     d_a: int = 825  # control-token classes (tokens.vocab n_acc * n_yaw)
-    d_c: int = 8  # frame-level meta-action classes
+    d_c: int = NUM_META_ACTIONS  # frame-level meta-action classes
     hist_ma: bool = True  # feed shifted past meta-actions to the predictor
-    map_points: int = 20  # P, points per resampled polyline
+    map_points: int = 10  # P, points per map token (preprocess.map.num_points)
     map_attr_dim: int = 2  # A, scalar attributes per polyline
     map_subgraph_layers: int = 2  # VectorNet subgraph depth
     num_agent_types: int = len(AgentType)
     num_map_types: int = max(MapType) + 1
     num_signal_states: int = len(SignalState)
     ffn_mult: int = 4  # FFN hidden width = ffn_mult * d_model
-    dropout: float = 0.1
-    agent_feature_frequencies: int = 0  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
+    dropout: float = 0.0  # the CPU default; the paper's 0.1 in experiment=paper
+    agent_feature_frequencies: int = 8  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
     rope_time_base: float = 100.0  # θ_i = base^(-2i/d) of the 1D time RoPE (frame⁻¹)
     dt: float = DT  # s, frame period (agent encoder's finite differences)
     max_frames: int = 91  # KV-cache capacity (frames per scene window)
     env_frame_chunk: int = 8  # frames fused at once (bounds memory); 0 = all frames together
-    map_neighbors: int = 0  # agent→map keys per (agent, frame): its k nearest real map tokens; 0 = all
+    map_neighbors: int = 32  # agent→map keys per (agent, frame): its k nearest real map tokens; 0 = all
     kind: str = "arma"  # network: "arma" (AR foundation + meta-action modules) or "regression" (Eq. 3 baseline)
     num_modes: int = 6  # K, trajectories the regression baseline predicts per agent
     future_frames: int = 80  # frames the regression baseline regresses after the current one

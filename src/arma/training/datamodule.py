@@ -10,7 +10,7 @@ from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
 from arma.preprocess.cache import prepared_cache
-from arma.training.collate import collate_samples
+from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset
 from arma.training.sampler import Bucketing, EpochShuffleSampler
 
@@ -77,6 +77,10 @@ class ArmaDataModule(L.LightningDataModule):
 
     def load_state_dict(self, state_dict: dict[str, int]) -> None:
         self._resume = dict(state_dict)
+
+    def transfer_batch_to_device(self, batch: TrainBatch, device: torch.device, dataloader_idx: int) -> TrainBatch:
+        """Here rather than in the stages: Lightning warns when a LightningModule beside a DataModule overrides it."""
+        return batch.to(device)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)

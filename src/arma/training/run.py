@@ -13,6 +13,7 @@ from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from arma.kinematics import ActionVocab, tokens_config
+from arma.labels.meta_action import NUM_META_ACTIONS
 from arma.models.config import model_config
 from arma.models.fast import checked_precision, configure_speed
 from arma.training.callbacks import read_metrics
@@ -24,13 +25,17 @@ log = logging.getLogger(__name__)
 
 
 def resolved_model_config(cfg: DictConfig) -> dict[str, Any]:
-    """``cfg.model`` with ``d_a`` taken from the token vocabulary; validated (errors name the key)."""
+    """``cfg.model`` with ``d_a`` taken from the token vocabulary and ``d_c`` from the meta-action classes;
+    validated (errors name the key)."""
     model = OmegaConf.to_container(cfg.model, resolve=True)
-    d_a = ActionVocab.from_config(tokens_config(cfg.tokens).vocab).size
-    if model.get("d_a") not in (None, d_a):
-        raise ValueError(f"model.d_a={model['d_a']} does not match the token vocabulary ({d_a} = "
-                         "tokens.vocab.n_acc * n_yaw); leave model.d_a=null")
-    model["d_a"] = d_a
+    derived = {"d_a": (ActionVocab.from_config(tokens_config(cfg.tokens).vocab).size,
+                       "the token vocabulary ({} = tokens.vocab.n_acc * n_yaw)"),
+               "d_c": (NUM_META_ACTIONS, "the meta-action classes ({} in arma.labels.MetaAction)")}
+    for key, (value, source) in derived.items():
+        if model.get(key) not in (None, value):
+            raise ValueError(f"model.{key}={model[key]} does not match {source.format(value)}; "
+                             f"leave model.{key}=null")
+        model[key] = value
     model_config(model)
     return model
 
@@ -85,8 +90,25 @@ def resume_path(cfg: DictConfig) -> str | None:
     return str(found[-1])
 
 
+def run_config(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config the loggers record, plus the Hydra job (name, number, command-line overrides) under
+    Hydra, so runs of a sweep can be told apart."""
+    config = OmegaConf.to_container(cfg, resolve=True)
+    if HydraConfig.initialized():
+        hydra = HydraConfig.get()
+        config["hydra"] = {"job": hydra.job.name, "num": OmegaConf.select(hydra, "job.num", default=None),
+                           "mode": hydra.mode.name, "overrides": list(hydra.overrides.task)}
+    return config
+
+
 def _instantiate_all(group: DictConfig | None) -> list[Any]:
     return [instantiate(c) for c in (group or {}).values() if c is not None and "_target_" in c]
+
+
+def build_trainer(cfg: DictConfig) -> tuple[L.Trainer, list[Any]]:
+    """The Lightning Trainer of ``cfg.trainer`` with the configured callbacks and loggers; (trainer, loggers)."""
+    loggers = _instantiate_all(cfg.get("logger"))
+    return instantiate(cfg.trainer, callbacks=_instantiate_all(cfg.get("callbacks")), logger=loggers), loggers
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
@@ -98,21 +120,19 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             cfg.trainer.precision = checked_precision(cfg.trainer.precision, str(cfg.trainer.get("accelerator")))
     model_cfg = resolved_model_config(cfg)
     with open_dict(cfg):
-        cfg.model.d_a = model_cfg["d_a"]
+        cfg.model.d_a, cfg.model.d_c = model_cfg["d_a"], model_cfg["d_c"]
     resume = resume_path(cfg)
     resolve_init(cfg, resume)
     datamodule = build_datamodule(cfg)
     stage = build_stage(cfg, model_cfg)
     if cfg.train and not resume:
         stage.load_init()
-    loggers = _instantiate_all(cfg.get("logger"))
-    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=_instantiate_all(cfg.get("callbacks")), logger=loggers)
+    trainer, loggers = build_trainer(cfg)
     out = Path(cfg.paths.output_dir)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
     if trainer.is_global_zero:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    stage.run_config = resolved  # logged by every logger in the stage's setup, inside the training processes
+    stage.run_config = run_config(cfg)  # logged by every logger in the stage's setup, inside the training processes
     try:
         if cfg.train:
             trainer.fit(stage, datamodule=datamodule, ckpt_path=resume)

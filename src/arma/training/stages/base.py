@@ -156,9 +156,6 @@ class StageBase(L.LightningModule):
         self.log("train/epoch_seconds", seconds, on_step=False, on_epoch=True)
         self.log("train/agent_frames_per_s", frames / seconds.clamp_min(1e-9), on_step=False, on_epoch=True)
 
-    def transfer_batch_to_device(self, batch: TrainBatch, device: torch.device, dataloader_idx: int) -> TrainBatch:
-        return batch.to(device)
-
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         check_hist_ma(self.hparams["model"], checkpoint, checkpoint["state_dict"], "ckpt_path")
         check_state_shapes(self.state_dict(), checkpoint["state_dict"], "ckpt_path")
