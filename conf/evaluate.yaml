@@ -18,5 +18,7 @@ task_name: evaluate
 # A checkpoint of train.py (any stage); eval=decision_list needs none.
 ckpt: null
 seed: 0
+trainer:
+  enable_checkpointing: false   # evaluation trains nothing (and Lightning's note on checkpoints stays away)
 speed:
   compile: false           # true: compiled rotary kernels (pays ~20-40 s of compiling; worth it for long evals)
