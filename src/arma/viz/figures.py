@@ -20,7 +20,7 @@ from arma.evaluation.poses import R_THETA, R_V, scene_with_future  # noqa: E402
 from arma.labels.meta_action import META_ACTION_NAMES  # noqa: E402
 from arma.viz.figure_data import Case, DecisionPanel, IntentTrace, Missing, SceneRollouts, intent_trace  # noqa: E402
 from arma.viz.render import draw_agents, draw_map, draw_signals  # noqa: E402
-from arma.viz.rollouts import META_ACTION_COLORS, NO_META_COLOR, meta_action_color  # noqa: E402
+from arma.viz.rollouts import META_ACTION_COLORS, NO_META_COLOR, meta_action_color, square_view  # noqa: E402
 
 META_ACTION_SHORT = ("ST", "KL", "LLC", "RLC", "TL", "TR", "LU", "RU")  # META_ACTION_NAMES abbreviated
 NOT_FOLLOWED_COLOR = "0.35"
@@ -56,13 +56,8 @@ def draw_bev(ax: plt.Axes, scene: Scene, frame: int) -> None:
 
 
 def frame_view(ax: plt.Axes, points: np.ndarray, margin: float) -> None:
-    """A square view around ``points`` [M, 2] (non-finite rows ignored)."""
-    points = points[np.isfinite(points).all(axis=1)]
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    (cx, cy), half = (lo + hi) / 2, (hi - lo).max() / 2 + margin
-    ax.set_xlim(cx - half, cx + half)
-    ax.set_ylim(cy - half, cy + half)
-    ax.set_aspect("equal")
+    """A square view around ``points`` [M, 2] (non-finite rows ignored), with small tick labels."""
+    square_view(ax, points, margin)
     ax.tick_params(labelsize=6)
 
 

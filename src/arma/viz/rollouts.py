@@ -91,7 +91,11 @@ def _legend(ax: plt.Axes) -> None:
 
 def _frame(ax: plt.Axes, runs: list[Run], history: np.ndarray, margin: float) -> None:
     """Square view around every drawn point. history [M, 2]."""
-    points = np.concatenate([history, *(run.points for run in runs)], axis=0)
+    square_view(ax, np.concatenate([history, *(run.points for run in runs)], axis=0), margin)
+
+
+def square_view(ax: plt.Axes, points: np.ndarray, margin: float) -> None:
+    """A square, equal-aspect view around ``points`` [M, 2] (non-finite rows ignored)."""
     points = points[np.isfinite(points).all(axis=1)]
     lo, hi = points.min(axis=0), points.max(axis=0)
     (cx, cy), half = (lo + hi) / 2, (hi - lo).max() / 2 + margin
