@@ -53,9 +53,16 @@ def test_chain_builds_skips_and_resumes(sumo_tiny_root: Path, tmp_path: Path) ->
     conflict = _cell(sumo_tiny_root, logs, "profile.evaluate.decision=['eval.limit_scenes=1']", check=False)
     assert conflict.returncode != 0 and f"{evaluation} holds a run of other overrides" in conflict.stderr
 
+    second = _cell(sumo_tiny_root, logs, "seed=1")    # the tiny profile shares its foundation between seeds
+    assert not (root / "train" / "foundation-s1").exists()
+    assert f"ckpt: {foundation / 'checkpoints' / 'last.ckpt'}" in (root / "train" / "meta-s1" /
+                                                                   "config_resolved.yaml").read_text()
+    assert "finished, skipped" in second.stdout + second.stderr
+
     tables = run_script("tables.py", "profile=tiny", f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'h'}")
     row = next(line for line in tables.stdout.splitlines() if line.startswith("| ✓ | ✓ |"))
     assert "missing" not in row.split("|")[3] and str(evaluation) in tables.stdout
+    assert " ± " in row  # two seeds: mean ± std
 
 
 def test_stamp_and_finish_rules(tmp_path: Path) -> None:
@@ -84,6 +91,10 @@ def test_variants_and_profiles_are_checked() -> None:
         profile_from({"name": "x", "data": "sumo", "evaluate": {"realsim": []}}, variants)
     with pytest.raises(ValueError, match="profile.train: expected a list of override strings"):
         profile_from({"name": "x", "data": "sumo", "train": "stage=meta"}, variants)
+    with pytest.raises(ValueError, match="profile.shared: 'fundation' is no variant"):
+        profile_from({"name": "x", "data": "sumo", "shared": ["fundation"]}, variants)
+    shared = profile_from({"name": "x", "data": "sumo", "shared": ["foundation"]}, variants)
+    assert (shared.train_seed("foundation", 3), shared.train_seed("meta", 3)) == (0, 3)
     with pytest.raises(ValueError, match="variant='metta'"):
         chain(variants, "metta")
     assert train_dir(Path("/o"), "meta", 2) == Path("/o/train/meta-s2")

@@ -4,6 +4,7 @@ data: sumo_tiny
 prepare: [data=sumo_tiny]
 train: [experiment=tiny, trainer.limit_train_batches=2, trainer.limit_val_batches=1, loader.limit_scenes.val=2,
         "callbacks.rich_progress_bar=null"]
+shared: [foundation]     # trained once (seed 0); every seed's staged run starts from it
 variant_train:
   regression: [model.future_frames=80]
 evaluate:

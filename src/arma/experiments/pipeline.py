@@ -46,9 +46,14 @@ def chain(variants: Mapping[str, Variant], name: str) -> list[Variant]:
     return out
 
 
+def last_ckpt(root: Path, profile: Profile, variant: str, seed: int) -> Path:
+    """The last checkpoint of the training a cell of ``seed`` uses for ``variant``."""
+    return train_dir(root, variant, profile.train_seed(variant, seed)) / "checkpoints" / "last.ckpt"
+
+
 def train_job(root: Path, profile: Profile, variant: Variant, seed: int, common: tuple[str, ...]) -> Job:
-    start = () if variant.needs is None else (
-        f"foundation_ckpt={train_dir(root, variant.needs, seed) / 'checkpoints' / 'last.ckpt'}",)
+    seed = profile.train_seed(variant.name, seed)
+    start = () if variant.needs is None else (f"foundation_ckpt={last_ckpt(root, profile, variant.needs, seed)}",)
     overrides = (f"data={profile.data}", f"seed={seed}", *common, *profile.train, *variant.train,
                  *profile.variant_train.get(variant.name, ()), *start)
     return Job("train.py", train_dir(root, variant.name, seed), overrides, finished_key="fit")
@@ -68,7 +73,7 @@ def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str
 
 
 def eval_job(root: Path, profile: Profile, task: str, variant: str, seed: int, common: tuple[str, ...]) -> Job:
-    ckpt = train_dir(root, variant, seed) / "checkpoints" / "last.ckpt"
+    ckpt = last_ckpt(root, profile, variant, seed)
     overrides = (f"data={profile.data}", f"eval={task}", f"ckpt={ckpt}", f"seed={seed}", *common,
                  *profile.evaluate.get(task, ()))
     return Job("evaluate.py", eval_dir(root, task, variant, seed), overrides)

@@ -29,6 +29,11 @@ class Profile:
     variant_train: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     evaluate: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     needs: Mapping[str, str] = field(default_factory=dict)   # variant -> the variant it starts from here
+    shared: tuple[str, ...] = ()      # variants trained once (seed 0) for every seed's cell
+
+    def train_seed(self, variant: str, seed: int) -> int:
+        """The seed of the training a cell of ``seed`` uses for ``variant`` (0 for a shared variant)."""
+        return 0 if variant in self.shared else seed
 
     def variants(self, variants: Mapping[str, Variant]) -> dict[str, Variant]:
         """The variants with this profile's ``needs`` in place of theirs."""
@@ -72,7 +77,7 @@ def variants_from(raw: Mapping[str, Any]) -> dict[str, Variant]:
 def profile_from(raw: Mapping[str, Any], variants: Mapping[str, Variant]) -> Profile:
     """``profile`` of pipeline.yaml, checked against the variants and the evaluation tasks."""
     raw = _mapping(raw, "profile")
-    known = {"name", "data", "prepare", "train", "variant_train", "evaluate", "needs"}
+    known = {"name", "data", "prepare", "train", "variant_train", "evaluate", "needs", "shared"}
     unknown = set(raw) - known
     if unknown:
         raise ValueError(f"profile.{sorted(unknown)[0]}: unknown key (known: {sorted(known)})")
@@ -94,5 +99,9 @@ def profile_from(raw: Mapping[str, Any], variants: Mapping[str, Variant]) -> Pro
         if name not in variants or start not in variants:
             raise ValueError(f"profile.needs.{name}={start!r}: no such variant (known: {sorted(variants)})")
         needs[name] = start
+    shared = _strings(raw.get("shared"), "profile.shared")
+    for name in shared:
+        if name not in variants:
+            raise ValueError(f"profile.shared: {name!r} is no variant (known: {sorted(variants)})")
     return Profile(raw["name"], raw["data"], _strings(raw.get("prepare"), "profile.prepare"),
-                   _strings(raw.get("train"), "profile.train"), variant_train, evaluate, needs)
+                   _strings(raw.get("train"), "profile.train"), variant_train, evaluate, needs, shared)
