@@ -8,6 +8,7 @@ PYTEST_ARGS ?=
 
 PROFILE ?= cpu
 DEMO := outputs/paper/demo
+PAPER = outputs/paper/$(PROFILE)
 DEMO_INJECT := 'inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 30}]'
 
 .PHONY: demo paper data test venv bench lint clean-venv
@@ -30,11 +31,15 @@ demo: $(STAMP)
 	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"
 
 # Every paper table (sweeps/table/*.yaml) on the default SUMO data in the CPU profile (PROFILE=gpu: the paper's
-# settings on WOMD); resumable: finished runs are skipped.
+# settings on WOMD): the data and the shared foundation first, then the four sweeps; resumable: finished runs
+# are skipped.
 paper: $(STAMP)
+	$(BIN)/python pipeline.py profile=$(PROFILE) variant=foundation 'evals=[]' hydra.run.dir=$(PAPER)/pipeline
 	@for t in table1 table2 table3 table4; do \
-		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) || exit 1; done
-	$(BIN)/python tables.py profile=$(PROFILE)
+		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) prepare=false \
+			hydra.sweep.dir=$(PAPER)/sweeps/$$t || exit 1; done
+	$(BIN)/python tables.py profile=$(PROFILE) hydra.run.dir=$(PAPER)/tables/hydra
+	@echo "paper done: tables $(PAPER)/tables/tables.md (.tex, .json)"
 
 # The full default dataset (data/sumo) alone.
 data: $(STAMP)

@@ -1,24 +1,26 @@
 # make paper: every table on the default SUMO data on 2 CPU cores (README, "Reproducing the tables").
 # Training length is counted in optimizer steps (32 per epoch of the 256 default train scenes at batch 8), not
 # timed, so a run is the same run on any machine; the README gives the measured seconds per step behind the sizes.
-# CPU-profile deviation: the from-scratch variants (joint, joint_nohist, long_interval) start from this profile's
-# foundation weights and train every parameter jointly (stage.init), since training each from scratch as long as
-# the foundation does not fit the budget; the regression baseline has no foundation-shaped decoder and trains
-# from scratch.
+# CPU-profile deviations (named in the README and the tables' captions):
+# - one foundation (seed 0) for every seed: the seed axis varies the fine-tuning and the evaluation's sampling;
+# - the from-scratch variants (joint, joint_nohist, long_interval) start from this profile's foundation weights
+#   and train every parameter jointly (stage.init), since training each from scratch as long as the foundation
+#   does not fit the budget; the regression baseline has no foundation-shaped decoder and trains from scratch.
 name: cpu
 data: sumo
 prepare: [data=sumo]
 train: [trainer.max_epochs=1000, "callbacks.rich_progress_bar=null"]
 needs: {joint: foundation, joint_nohist: foundation, long_interval: foundation}
+shared: [foundation]
 variant_train:
   foundation: [trainer.max_steps=192]
-  meta: [trainer.max_steps=64]
-  meta_nohist: [trainer.max_steps=64]
-  joint: [trainer.max_steps=64, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  joint_nohist: [trainer.max_steps=64, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  long_interval: [trainer.max_steps=64, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  regression: [trainer.max_steps=128]
+  meta: [trainer.max_steps=32]
+  meta_nohist: [trainer.max_steps=32]
+  joint: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  joint_nohist: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  long_interval: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  regression: [trainer.max_steps=64]
 evaluate:
-  decision: [eval.limit_scenes=40]
+  decision: [eval.limit_scenes=25]
   realism: [eval.limit_scenes=8, eval.num_rollouts=8]
-  intent: [eval.limit_scenes=40]
+  intent: [eval.limit_scenes=25]
