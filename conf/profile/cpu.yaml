@@ -1,6 +1,7 @@
 # make paper: every table on the default SUMO data on 2 CPU cores (README, "Reproducing the tables").
 # Training length is counted in optimizer steps (32 per epoch of the 256 default train scenes at batch 8), not
 # timed, so a run is the same run on any machine; the README gives the measured seconds per step behind the sizes.
+# The fine-tuned variants validate on 32 val scenes (a 128-scene validation costs ~70 s, a fifth of such a run).
 # CPU-profile deviations (named in the README and the tables' captions):
 # - one foundation (seed 0) for every seed: the seed axis varies the fine-tuning and the evaluation's sampling;
 # - the from-scratch variants (joint, joint_nohist, long_interval) start from this profile's foundation weights
@@ -14,12 +15,12 @@ needs: {joint: foundation, joint_nohist: foundation, long_interval: foundation}
 shared: [foundation]
 variant_train:
   foundation: [trainer.max_steps=192]
-  meta: [trainer.max_steps=32]
-  meta_nohist: [trainer.max_steps=32]
-  joint: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  joint_nohist: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  long_interval: [trainer.max_steps=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
-  regression: [trainer.max_steps=64]
+  meta: [trainer.max_steps=32, loader.limit_scenes.val=32]
+  meta_nohist: [trainer.max_steps=32, loader.limit_scenes.val=32]
+  joint: [trainer.max_steps=32, loader.limit_scenes.val=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  joint_nohist: [trainer.max_steps=32, loader.limit_scenes.val=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  long_interval: [trainer.max_steps=32, loader.limit_scenes.val=32, "stage.init={ckpt: '\\${foundation_ckpt}', new: [predictor., injector.]}"]
+  regression: [trainer.max_steps=64, loader.limit_scenes.val=32]
 evaluate:
   decision: [eval.limit_scenes=25]
   realism: [eval.limit_scenes=8, eval.num_rollouts=8]
