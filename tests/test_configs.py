@@ -211,6 +211,7 @@ BAD = [  # (entry point, overrides, what the error starts with): a wrong type an
     ("evaluate", ["+eval.rollouts=3"], "eval.rollouts: unknown key"),
     ("evaluate", ["eval=realism", "eval.ego=replay"], "eval.ego='replay': must be one of"),
     ("evaluate", ["+trainer.devises=2"], "trainer.devises: unknown key"),
+    ("evaluate", ["eval=realism", "+eval.viewer_scenes=[a]"], "eval.viewer_scenes: only eval=decision writes"),
     ("generate", ["num_rollouts=abc"], "num_rollouts='abc': expected int"),
     ("generate", ["+sampling.temprature=0.5"], "sampling.temprature: unknown key"),
     ("generate", ["sampling.top_p=2.0"], "sampling.top_p=2.0: must be in (0, 1]"),

@@ -16,6 +16,7 @@ from helpers import run_script
 from arma.data.scene import HEADING, VX, VY, Scene, X, Y
 from arma.data.womd.submission import read_rollouts
 from arma.evaluation.config import eval_config
+from arma.evaluation.decision import VIEWER_DIR
 from arma.evaluation.decision_list import build_list, ego_target, read_list, sumo_confirms
 from arma.evaluation.generate import scene_file
 from arma.evaluation.judge import Bounds, judge_scene
@@ -25,6 +26,7 @@ from arma.labels import label_meta_actions
 from arma.metrics.realism import aggregate, score_scenario
 from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.preprocess.cache import load_sample
+from arma.viz.viewer import PAYLOAD_ID
 
 pytestmark = pytest.mark.slow
 
@@ -121,10 +123,20 @@ def test_decision_for_every_model_kind(sumo_tiny_root: Path, tiny_checkpoints: d
     picked for performing their target, so all of them do.)"""
     out = tmp_path / kind
     ckpt = "log" if kind == "log" else tiny_checkpoints[kind]
+    chosen = read_list(decision_list)[-1].scenario_id
     _evaluate(sumo_tiny_root, out, "eval=decision", f"ckpt={ckpt}", f"eval.list={decision_list}",
-              f"eval.num_rollouts={ROLLOUTS}")
+              f"eval.num_rollouts={ROLLOUTS}", f"eval.viewer_scenes=[{chosen}]")
     m = _check_decision_run(out, decision_list)
     assert m["eval_scenes_this_run"] == len(read_list(decision_list))
+    assert [p.name for p in (out / VIEWER_DIR).iterdir()] == [f"{chosen}.html"]   # the chosen scene only
+    page = (out / VIEWER_DIR / f"{chosen}.html").read_text()
+    payload = json.loads(re.search(rf'id="{PAYLOAD_ID}">(.*?)</script>', page, re.S).group(1))
+    record = next(r for path in (out / PER_SCENE_DIR).iterdir() for line in path.read_text().splitlines()
+                  for r in [json.loads(line)] if r["scenario_id"] == chosen)
+    verdicts = payload["sets"][0]["verdicts"]
+    assert len(verdicts) == ROLLOUTS and all(v["target"] == record["target"] for v in verdicts)
+    assert sum(v["performed"] for v in verdicts) == record["performed"]
+    assert sum(v["collision"] for v in verdicts) == record["collision"]
     if kind == "log":
         assert m["recall"] == 1.0 and m["sample_follow_rate"] == 1.0
 
@@ -208,6 +220,9 @@ def test_bad_input_fails_naming_the_key(sumo_tiny_root: Path, tiny_checkpoints: 
     proc = _evaluate(sumo_tiny_root, tmp_path / "wrong", *base, f"eval.list={wrong}", check=False)
     assert "not-a-scene" in _error(proc) and "wrong.json" in _error(proc)
     assert not (tmp_path / "wrong" / "metrics.json").exists()
+    proc = _evaluate(sumo_tiny_root, tmp_path / "unlisted", *base, "eval.viewer_scenes=[nowhere]", check=False)
+    assert "eval.viewer_scenes: 'nowhere' is not among the" in _error(proc)
+    assert not (tmp_path / "unlisted" / "metrics.json").exists()
     with pytest.raises(FileNotFoundError, match="eval=decision_list"):
         read_list(tmp_path / "missing.json")
 

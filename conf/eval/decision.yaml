@@ -9,6 +9,7 @@ num_steps: 80              # 8 s
 batch_size: 1              # scenes per rollout batch (seeds depend on the batch's scenes: keep 1 to compare runs)
 inject_frames: 1           # the target is forced at the current frame only, then the model's own meta-actions
 others: foundation         # the other agents: no meta-actions
+viewer_scenes: []          # scenario ids of listed scenes whose samples get viewers/<id>.html (HTML viewer)
 sampling:
   temperature: 1.0
   top_k: 0

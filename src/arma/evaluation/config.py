@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import builtins
 import dataclasses
 import types
 import typing
@@ -37,6 +38,7 @@ class EvalConfig:
     export: bool = False  # realism: also write the rollouts as a sim-agents submission
     submission: dict = field(default_factory=dict)  # realism export: SubmissionMetadata fields (account_name, ...)
     return_window: int = 30  # intent: frames after a maneuver ends within which keep lane must return
+    viewer_scenes: builtins.list[str] = field(default_factory=builtins.list)  # decision: ids -> viewers/<id>.html
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
     def __post_init__(self) -> None:
@@ -52,6 +54,10 @@ class EvalConfig:
                 raise ValueError(f"eval.{key}={getattr(self, key)!r}: must be one of {list(SOURCES)}")
         if self.config not in REALISM_CONFIGS:
             raise ValueError(f"eval.config={self.config!r}: must be one of {list(REALISM_CONFIGS)}")
+        if not all(isinstance(v, str) for v in self.viewer_scenes):
+            raise ValueError(f"eval.viewer_scenes={self.viewer_scenes!r}: expected a list of scenario ids")
+        if self.viewer_scenes and self.name != "decision":
+            raise ValueError(f"eval.viewer_scenes: only eval=decision writes viewers (eval={self.name})")
         if self.name in ("decision", "intent", "decision_list") and not self.list:
             raise ValueError(f"eval.list: eval={self.name} needs the benchmark list file")
 
@@ -60,6 +66,8 @@ def _type_ok(value: Any, hint: Any) -> bool:
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
         return any(_type_ok(value, h) for h in typing.get_args(hint))
+    if origin is list:
+        return isinstance(value, list) and all(_type_ok(v, typing.get_args(hint)[0]) for v in value)
     if hint is type(None):
         return value is None
     if hint is float:

@@ -8,13 +8,21 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from arma.evaluation.config import EvalConfig
+from arma.evaluation.generate import ego_verdicts
+from arma.evaluation.judge import Judgement
+from arma.evaluation.rollouts import states_of
 from arma.evaluation.scenes import EvalBatch, EvalItem
 from arma.evaluation.task import EvalTask, benchmark_items
 from arma.labels.meta_action import META_ACTION_NAMES
 from arma.metrics.decision import DecisionFollowing
+from arma.rollout import RolloutResult
+from arma.viz.viewer import RolloutSet, write_viewer
+
+VIEWER_DIR = "viewers"  # eval.viewer_scenes: <run>/viewers/<scenario id>.html
 
 
 class DecisionTask(EvalTask):
@@ -30,6 +38,8 @@ class DecisionTask(EvalTask):
         records = []
         for b, item in enumerate(batch.items):
             verdict = self.judge(result, batch, b)
+            if item.scenario_id in self.ctx.cfg.viewer_scenes:
+                self.write_viewer(result, batch, b, verdict)
             records.append({
                 "scenario_id": item.scenario_id, "target": META_ACTION_NAMES[item.target],
                 "samples": int(verdict.performed.shape[0]), "performed": int(verdict.performed.sum()),
@@ -40,6 +50,22 @@ class DecisionTask(EvalTask):
                 "ego_meta_actions": result.meta_actions[b, :, 0].tolist(),  # [R, S] c_t in force, -1 = none
             })
         return records
+
+    def write_viewer(self, result: RolloutResult, batch: EvalBatch, b: int, verdict: Judgement) -> Path:
+        """The HTML viewer of scene ``b``'s samples: the target injected into the ego, the judge's verdicts."""
+        item, agents = batch.items[b], batch.samples[b]["agent_index"]
+        n, steps = agents.shape[0], self.ctx.cfg.num_steps
+        states = states_of(result, b)[:, :n]                       # [R, n, T, 4]
+        current = states.shape[2] - 1 - steps
+        injected = np.zeros((n, steps), bool)
+        injected[0, :self.ctx.cfg.inject_frames] = True            # the ego is the sample's first agent
+        sampled = RolloutSet.from_steps(
+            f"{META_ACTION_NAMES[item.target]} injected", states, result.valid[b, :, :n].cpu().numpy(),
+            result.meta_actions[b, :, :n].cpu().numpy(), injected, current,
+            ego_verdicts(verdict, item.target, current + 1))
+        out = self.ctx.out / VIEWER_DIR / f"{item.scenario_id}.html"
+        return write_viewer(batch.scenes[b], agents, [sampled], out,
+                            f"{item.scenario_id}: {META_ACTION_NAMES[item.target]} (decision benchmark)")
 
     def update(self, metric: DecisionFollowing, records: Sequence[Mapping[str, Any]]) -> None:
         if not records:

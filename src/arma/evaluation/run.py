@@ -52,12 +52,23 @@ def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
 
 
 def run_identity(cfg: DictConfig, ctx: TaskContext) -> dict[str, Any]:
-    """What a run's records depend on (``eval.limit_scenes`` is not: a resumed run may cover more scenes)."""
-    values = {f"eval.{k}": v for k, v in dataclasses.asdict(ctx.cfg).items() if k != "limit_scenes"}
+    """What a run's records depend on (``eval.limit_scenes`` is not: a resumed run may cover more scenes; nor is
+    ``eval.viewer_scenes``, which only adds pages)."""
+    values = {f"eval.{k}": v for k, v in dataclasses.asdict(ctx.cfg).items()
+              if k not in ("limit_scenes", "viewer_scenes")}
     log = ctx.nets is None
     return {"ckpt": LOG_REPLAY if log else str(Path(str(cfg.ckpt)).resolve()),
             "stage": LOG_REPLAY if log else ctx.nets.stage, "data": str(cfg.data.name),
             "seed": int(cfg.seed), **values}
+
+
+def check_viewer_scenes(ecfg: EvalConfig, task: EvalTask) -> None:
+    """Every ``eval.viewer_scenes`` id is one of the scenes this run evaluates."""
+    ids = [item.scenario_id for item in task.items]
+    missing = [v for v in ecfg.viewer_scenes if v not in set(ids)]
+    if missing:
+        raise ValueError(f"eval.viewer_scenes: {missing[0]!r} is not among the {len(ids)} scenes of this run "
+                         f"(eval.list / eval.limit_scenes; e.g. {ids[:3]})")
 
 
 def mine_list(cfg: DictConfig, ecfg: EvalConfig) -> dict[str, Any]:
@@ -81,6 +92,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     ctx = _context(cfg, ecfg, out)
     cls = TASKS[ecfg.name]
     task = cls(ctx, cls.scenes(prepared_cache(cfg, ecfg.split), ecfg))
+    check_viewer_scenes(ecfg, task)
     out.mkdir(parents=True, exist_ok=True)
     identity = run_identity(cfg, ctx)
     check_identity(out, identity)
