@@ -65,7 +65,8 @@ def run_identity(cfg: DictConfig, ctx: TaskContext) -> dict[str, Any]:
 def check_viewer_scenes(ecfg: EvalConfig, task: EvalTask) -> None:
     """Every ``eval.viewer_scenes`` id is one of the scenes this run evaluates."""
     ids = [item.scenario_id for item in task.items]
-    missing = [v for v in ecfg.viewer_scenes if v not in set(ids)]
+    known = set(ids)
+    missing = [v for v in ecfg.viewer_scenes if v not in known]
     if missing:
         raise ValueError(f"eval.viewer_scenes: {missing[0]!r} is not among the {len(ids)} scenes of this run "
                          f"(eval.list / eval.limit_scenes; e.g. {ids[:3]})")
