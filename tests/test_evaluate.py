@@ -137,6 +137,9 @@ def test_decision_for_every_model_kind(sumo_tiny_root: Path, tiny_checkpoints: d
     assert len(verdicts) == ROLLOUTS and all(v["target"] == record["target"] for v in verdicts)
     assert sum(v["performed"] for v in verdicts) == record["performed"]
     assert sum(v["collision"] for v in verdicts) == record["collision"]
+    injected = np.asarray(payload["sets"][0]["injected"])  # [R, A, T] the ego first
+    forced = {"foundation": 0, "log": 0, "long_interval": 80, "regression": 80}[kind]  # interval: the whole future
+    assert (injected[:, 0].sum(axis=1) == forced).all() and not injected[:, 1:].any()
     if kind == "log":
         assert m["recall"] == 1.0 and m["sample_follow_rate"] == 1.0
 

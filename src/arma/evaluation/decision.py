@@ -14,7 +14,7 @@ import torch
 from arma.evaluation.config import EvalConfig
 from arma.evaluation.generate import ego_verdicts
 from arma.evaluation.judge import Judgement
-from arma.evaluation.rollouts import states_of
+from arma.evaluation.rollouts import forced_frames, states_of
 from arma.evaluation.scenes import EvalBatch, EvalItem
 from arma.evaluation.task import EvalTask, benchmark_items
 from arma.labels.meta_action import META_ACTION_NAMES
@@ -58,7 +58,7 @@ class DecisionTask(EvalTask):
         states = states_of(result, b)[:, :n]                       # [R, n, T, 4]
         current = states.shape[2] - 1 - steps
         injected = np.zeros((n, steps), bool)
-        injected[0, :self.ctx.cfg.inject_frames] = True            # the ego is the sample's first agent
+        injected[0, :forced_frames(self.ctx.nets, self.ctx.cfg.inject_frames, steps)] = True  # the ego: first agent
         sampled = RolloutSet.from_steps(
             f"{META_ACTION_NAMES[item.target]} injected", states, result.valid[b, :, :n].cpu().numpy(),
             result.meta_actions[b, :, :n].cpu().numpy(), injected, current,

@@ -49,19 +49,27 @@ def batch_generator(seed: int, scenario_ids: Sequence[str], device: torch.device
     return torch.Generator(device=device).manual_seed(int.from_bytes(digest[:8], "little") & (2**63 - 1))
 
 
+def forced_frames(nets: TrainedNetworks | None, inject_frames: int, num_steps: int) -> int:
+    """Frames from the current one over which a scene's target is forced on its ego: ``inject_frames``, the whole
+    future for an interval model (long-interval, regression), none for a foundation or the replayed log."""
+    if nets is None or nets.stage == FOUNDATION:
+        return 0
+    return num_steps if nets.meta_horizon == "interval" else inject_frames
+
+
 def batch_plan(batch: TrainBatch, nets: TrainedNetworks, policy: Policy, ego: str, others: str,
                targets: Sequence[int] | None, inject_frames: int, num_steps: int) -> MetaPlan:
     """The plan of a batch: sources (a foundation takes none), and each scene's target forced on its ego from the
-    current frame for ``inject_frames`` frames (the whole future for an interval model)."""
+    current frame over :func:`forced_frames`."""
     if nets.stage == FOUNDATION:
         ego = others = FOUNDATION
     simulated = simulated_agents(batch.inputs, batch.current_index)
     agent_id = torch.zeros_like(batch.ego_index)[:, None].expand(-1, simulated.shape[1])
     plan = build_plan(batch.meta_action, batch.long_label, simulated, batch.ego_index, agent_id,
                       batch.current_index, num_steps, policy.horizon, ego=ego, others=others)
-    if targets is not None and nets.stage != FOUNDATION:
+    frames = forced_frames(nets, inject_frames, num_steps)
+    if targets is not None and frames:
         now = batch.current_index
-        frames = num_steps if policy.horizon == "interval" else inject_frames
         assert plan.forced is not None
         for b, target in enumerate(targets):
             plan.forced[b, int(batch.ego_index[b]), now:now + frames] = int(target)
