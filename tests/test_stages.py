@@ -127,8 +127,8 @@ def test_chain_joint_hist_ma_long_interval_regression_generate(sumo_tiny_root: P
                                                                tmp_path: Path) -> None:
     """Every model kind trains from the CLI, writes a checkpoint and metrics.json, and generates."""
     runs = {"meta_hist": ("stage=meta", "model.hist_ma=true", f"foundation_ckpt={foundation}"),
-            "joint": ("stage=joint", "stage.scheduler={_target_: torch.optim.lr_scheduler.StepLR, _partial_: true, "
-                      "step_size: 1, gamma: 0.5}"),
+            "joint": ("stage=joint", "stage.scheduler={_target_: arma.training.schedules.warmup_cosine, "
+                      "_partial_: true, total_steps: null, warmup_steps: 1, final_ratio: 0.25}"),
             "long_interval": ("stage=long_interval", f"foundation_ckpt={foundation}"),
             "regression": ("model=regression", "stage=regression", "model.future_frames=80")}
     for name, overrides in runs.items():
@@ -139,7 +139,8 @@ def test_chain_joint_hist_ma_long_interval_regression_generate(sumo_tiny_root: P
         nets = load_trained(tmp_path / name / "checkpoints" / "last.ckpt")
         assert nets.stage == metrics["stage"]
     ckpt = torch.load(tmp_path / "joint" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    assert ckpt["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(1e-2 * 0.5 ** 2)  # 2 steps
+    # total_steps: null took the run's 2 steps: 1 of warm-up, then the cosine's end after the second
+    assert ckpt["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(1e-2 * 0.25)
     joint = ckpt["state_dict"]
     base = _state(foundation)
     assert not all(torch.equal(base[k], joint[k]) for k in base)  # joint trains the foundation too

@@ -6,6 +6,7 @@ A stage subclass builds its networks in :meth:`StageBase.build` and turns a batc
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -160,10 +161,17 @@ class StageBase(L.LightningModule):
         check_hist_ma(self.hparams["model"], checkpoint, checkpoint["state_dict"], "ckpt_path")
         check_state_shapes(self.state_dict(), checkpoint["state_dict"], "ckpt_path")
 
+    def _run_length(self, factory: Callable[..., Any]) -> dict[str, int]:
+        """``total_steps`` for a schedule that takes it and was not given one: the run's optimizer steps."""
+        param = inspect.signature(factory).parameters.get("total_steps")
+        if param is None or param.default is not None:
+            return {}
+        return {"total_steps": int(self.trainer.estimated_stepping_batches)}
+
     def configure_optimizers(self) -> Any:
         optimizer = self.optimizer_factory(params=self.trainable_parameters())
         if self.scheduler_factory is None:
             return optimizer
-        scheduler = self.scheduler_factory(optimizer=optimizer)
+        scheduler = self.scheduler_factory(optimizer=optimizer, **self._run_length(self.scheduler_factory))
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
