@@ -9,12 +9,14 @@ Run: `python benchmarks/learning_curve.py [override ...] [minutes] [--out curve.
 
 ``--steps N --reference`` checks the fast path instead: it trains N optimizer steps with the given overrides and
 again with ``speed.compile=false`` (the eager reference), validating at the same steps, and prints both val CE
-curves and their relative difference at step N (goal: within 2 %).
+curves and their relative difference at step N (goal: within 2 %). ``--steps N --against OVERRIDE`` (repeatable)
+compares the given overrides with the same plus ``OVERRIDE`` the same way (e.g. a learning-rate schedule).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import subprocess
@@ -50,7 +52,7 @@ def train(overrides: list[str], minutes: float, val_every: int, out: Path, steps
     seconds = int(minutes * 60)
     limit = f"{seconds // 86400:02d}:{seconds % 86400 // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
     cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "stage=foundation", f"hydra.run.dir={out}",
-           f"+trainer.max_time={limit}", f"+trainer.max_steps={steps}", "trainer.max_epochs=100000",
+           f"+trainer.max_time={limit}", f"trainer.max_steps={steps}", "trainer.max_epochs=100000",
            f"+trainer.val_check_interval={val_every}",
            "+trainer.check_val_every_n_epoch=null", "~callbacks.rich_progress_bar", "logger=csv"]
     proc = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(), capture_output=True, text=True)
@@ -107,21 +109,28 @@ def plot(points: list[dict[str, float]], baselines: dict[str, float], out: Path,
     plt.close(fig)
 
 
-def same_steps(overrides: list[str], steps: int, val_every: int) -> None:
-    """Val CE after the same optimizer steps, fast path (the overrides) against the eager reference."""
-    curves = {}
-    for name, extra in (("fast", []), ("reference", ["speed.compile=false"])):
-        with tempfile.TemporaryDirectory(prefix="arma-curve-") as tmp:
-            train([*overrides, *extra], 24 * 60, val_every, Path(tmp) / "run", steps)
-            curves[name] = {q["step"]: q for q in curve(Path(tmp) / "run")}
-    print(f"{'step':>6} {'fast CE':>9} {'ref CE':>9} {'fast min':>9} {'ref min':>8}")
-    for step in sorted(curves["fast"]):
-        fast, ref = curves["fast"][step], curves["reference"].get(step)
-        if ref is not None:
-            print(f"{step:6d} {fast['ce']:9.4f} {ref['ce']:9.4f} {fast['minutes']:9.1f} {ref['minutes']:8.1f}")
-    last = max(set(curves["fast"]) & set(curves["reference"]))
-    gap = curves["fast"][last]["ce"] / curves["reference"][last]["ce"] - 1
-    print(f"val CE at step {last}: fast / reference - 1 = {100 * gap:+.2f} % (goal within 2 %)")
+def same_steps(overrides: list[str], steps: int, val_every: int, against: list[str], name: str,
+               keep: str | None = None) -> None:
+    """Val CE and accuracy after the same optimizer steps: the overrides (``base``) against the overrides plus
+    ``against`` (``name``); the two run directories go under ``keep`` when given (else a temporary folder)."""
+    with (contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory(prefix="arma-curve-")) as tmp:
+        runs = {"base": overrides, name: [*overrides, *against]}
+        for key, o in runs.items():
+            train(o, 24 * 60, val_every, Path(tmp) / key, steps)
+        curves = {key: {q["step"]: q for q in curve(Path(tmp) / key)} for key in runs}
+    print(f"base: {' '.join(overrides) or '(defaults)'}; {name}: + {' '.join(against)}")
+    print(f"{'step':>6} {'base CE':>9} {name + ' CE':>14} {'base acc':>9} {name + ' acc':>14} {'base min':>9} "
+          f"{name + ' min':>14}")
+    for step in sorted(curves["base"]):
+        b, o = curves["base"][step], curves[name].get(step)
+        if o is not None:
+            print(f"{step:6d} {b['ce']:9.4f} {o['ce']:14.4f} {b['acc']:9.4f} {o['acc']:14.4f} {b['minutes']:9.1f} "
+                  f"{o['minutes']:14.1f}")
+    last = max(set(curves["base"]) & set(curves[name]))
+    gap = curves[name][last]["ce"] / curves["base"][last]["ce"] - 1
+    print(f"val CE at step {last}: {name} / base - 1 = {100 * gap:+.2f} %; val accuracy "
+          f"{curves[name][last]['acc'] - curves['base'][last]['acc']:+.4f}"
+          + (" (the fast path's goal: CE within 2 %)" if name == "reference" else ""))
 
 
 def main() -> None:
@@ -132,14 +141,17 @@ def main() -> None:
     p.add_argument("--rollout-scenes", type=int, default=8)
     p.add_argument("--steps", type=int, default=None, help="stop after N optimizer steps (with --reference)")
     p.add_argument("--reference", action="store_true", help="fast path vs speed.compile=false at the same steps")
+    p.add_argument("--against", action="append", default=[], help="override compared at the same steps (with --steps)")
+    p.add_argument("--keep", default=None, help="folder for the compared runs (kept; default: a temporary one)")
     p.add_argument("--out", default=str(ROOT / "outputs" / "benchmarks" / "learning_curve.png"))
     args = p.parse_args()
     overrides = [a for a in args.args if "=" in a]
     minutes = float(next((a for a in args.args if "=" not in a), "20"))
-    if args.reference:
+    if args.reference or args.against:
         if args.steps is None:
-            raise SystemExit("--reference needs --steps N")
-        same_steps(overrides, args.steps, args.val_every)
+            raise SystemExit("--reference / --against need --steps N")
+        against, name = (["speed.compile=false"], "reference") if args.reference else (args.against, "other")
+        same_steps(overrides, args.steps, args.val_every, against, name, args.keep)
         return
     with tempfile.TemporaryDirectory(prefix="arma-curve-") as tmp:
         run = Path(tmp) / "run"

@@ -7,7 +7,10 @@ run (and checked to sample the cached run's tokens), and the cost of single full
 measured at the ``--probe-frames`` step frames (a one-step full-recompute rollout whose current frame
 is t does exactly step t's work); the 80-step time is the sum of those costs interpolated linearly
 over t. ``--full-steps 80`` measures it all instead. The cached rollout is timed before and after the
-full-recompute runs (the machine may be shared); both ratios are printed.
+full-recompute runs (the machine may be shared); both ratios are printed. The cached reference is the engine as
+first built (eager kernels, history frames fused once per rollout); the fast path fuses the history once per
+scene (``RolloutConfig.share_history``), then also compiles the pairwise kernels; tokens are compared with the
+reference's.
 
     .venv/bin/python benchmarks/rollout_cache.py [--full-steps 4] [--probe-frames 10 50 89] [--threads 2]
 """
@@ -47,9 +50,9 @@ def parse() -> argparse.Namespace:
 
 
 def timed_rollout(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace, steps: int,
-                  full: bool, current: int | None = None) -> tuple[float, torch.Tensor]:
-    """Seconds for one rollout run, and its tokens [B, R, N, steps]."""
-    cfg = RolloutConfig(num_rollouts=args.rollouts, num_steps=steps,
+                  full: bool, current: int | None = None, share: bool = False) -> tuple[float, torch.Tensor]:
+    """Seconds for one rollout run, and its tokens [B, R, N, steps] (``share``: the history fused once per scene)."""
+    cfg = RolloutConfig(num_rollouts=args.rollouts, num_steps=steps, share_history=share,
                         current_index=args.current if current is None else current, full_recompute=full)
     step_fn = euler_step_fn(control_table(N_ACC, N_YAW, ACC_MAX, YAW_MAX), dt=model.cfg.dt)
     engine = RolloutEngine(model, step_fn, cfg)
@@ -72,17 +75,24 @@ def interpolated_total(costs: dict[int, float], frames: range) -> float:
 
 def fast_path(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace, reference: float,
               reference_tokens: torch.Tensor) -> None:
-    """The cached engine with the compiled kernels (speed.compile=true) against the reference run above."""
+    """The cached engine with the history fused once per scene (``share_history``), then also with the compiled
+    kernels (speed.compile=true, the evaluation's defaults), against the reference run above."""
+    shared, shared_tokens = timed_rollout(model, batch, args, args.steps, full=False, share=True)
+    print(f"cached, shared history   {args.steps:3d} steps: {shared:8.2f} s ({1e3 * shared / args.steps:.0f} ms/step): "
+          f"{reference / shared:.2f}x the reference; {_same(shared_tokens, reference_tokens)}")
     with compiled_kernels() as active:
         if not active:
             print("fast path: torch.compile unavailable here, skipped")
             return
-        timed_rollout(model, batch, args, 2, full=False)  # compiles the inference graphs
-        fast, tokens = timed_rollout(model, batch, args, args.steps, full=False)
-    same = torch.equal(tokens, reference_tokens)
-    share = (tokens == reference_tokens).double().mean().item()
-    print(f"cached, compiled kernels {args.steps:3d} steps: {fast:8.2f} s ({1e3 * fast / args.steps:.0f} ms/step): "
-          f"{reference / fast:.2f}x the reference; sampled tokens equal: {same} ({100 * share:.2f} %)")
+        timed_rollout(model, batch, args, 2, full=False, share=True)  # compiles the inference graphs
+        fast, tokens = timed_rollout(model, batch, args, args.steps, full=False, share=True)
+    print(f"cached, shared + compiled {args.steps:3d} steps: {fast:7.2f} s ({1e3 * fast / args.steps:.0f} ms/step): "
+          f"{reference / fast:.2f}x the reference; {_same(tokens, reference_tokens)}")
+
+
+def _same(tokens: torch.Tensor, reference: torch.Tensor) -> str:
+    share = (tokens == reference).double().mean().item()
+    return f"sampled tokens equal: {torch.equal(tokens, reference)} ({100 * share:.2f} %)"
 
 
 def main() -> None:
@@ -102,7 +112,7 @@ def main() -> None:
           f"L_time={cfg.num_time_layers}, d_a={cfg.d_a}; {args.steps} steps; threads={args.threads}")
     timed_rollout(model, batch, args, 1, full=False)  # warm-up
     cached, cached_tokens = timed_rollout(model, batch, args, args.steps, full=False)
-    print(f"cached          {args.steps:3d} steps: {cached:8.2f} s measured "
+    print(f"cached (reference: eager, history fused per rollout) {args.steps:3d} steps: {cached:8.2f} s measured "
           f"({1e3 * cached / args.steps:.0f} ms/step)")
     fast_path(model, batch, args, cached, cached_tokens)
     if args.skip_full:

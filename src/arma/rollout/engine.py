@@ -1,7 +1,8 @@
 """Closed-loop generation: sample every agent's control token, integrate, feed the new state back.
 
-Cached mode encodes the map (and its map↔map fusion) once per scene and keeps the temporal layers'
-keys / values, so one step costs one frame of environment fusion plus one temporal query per agent.
+Cached mode encodes the map (and its map↔map fusion) and the history frames' environment fusion once per scene
+(the R rollouts of a scene share both) and keeps the temporal layers' keys / values, so one step costs one frame
+of environment fusion plus one temporal query per agent.
 ``full_recompute`` re-runs the whole model over frames 0..t at every step: the reference.
 """
 
@@ -37,6 +38,7 @@ class RolloutConfig:
     current_index: int = 10
     full_recompute: bool = False
     keep_logits: bool = False
+    share_history: bool = True  # cached mode: fuse the history frames once per scene, not once per rollout
     meta_horizon: str = "frame"  # "frame": c_t sampled every frame; "interval": once at the current frame, then held
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
@@ -73,6 +75,7 @@ class _Caches:
     map_ctx: MapContext
     history: list[KVCache]
     meta: list[KVCache] | None
+    history_env: Tensor | None = None  # [B*R, N, current + 1, D] T_env of the history frames, until the first step
 
 
 def _free(buf: RolloutBuffers, frame: int) -> Tensor:
@@ -142,12 +145,18 @@ class RolloutEngine:
         return self._uses_predictor(buf) and self.cfg.meta_horizon == "frame"
 
     def _new_caches(self, batch: ModelBatch, buf: RolloutBuffers) -> _Caches:
-        """Map context encoded once per scene, then shared by its R rollouts; empty KV caches."""
-        map_ctx = self.foundation.encode_map(batch).repeat_scenes(self.cfg.num_rollouts)
+        """Map context (and, with ``share_history``, the history frames' T_env) encoded once per scene, then shared
+        by its R rollouts; empty KV caches."""
+        scene_ctx = self.foundation.encode_map(batch)
+        history_env = None
+        if self.cfg.share_history:  # frames 0..current are the same in every rollout of a scene
+            history_env = self.foundation.encode_frames(batch, 0, self.cfg.current_index + 1, scene_ctx)
+            history_env = history_env.repeat_interleave(self.cfg.num_rollouts, dim=0)  # [B*R, N, current + 1, D]
         rows, agents = buf.batch.agent_type.shape
         like = buf.batch.agent_state
         meta = self.predictor.new_cache(rows, agents, like) if self._caches_predictor(buf) else None
-        return _Caches(map_ctx=map_ctx, history=self.foundation.new_cache(rows, agents, like), meta=meta)
+        return _Caches(map_ctx=scene_ctx.repeat_scenes(self.cfg.num_rollouts),
+                       history=self.foundation.new_cache(rows, agents, like), meta=meta, history_env=history_env)
 
     def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None, generator: torch.Generator | None,
               kept_meta: list[Tensor] | None = None) -> Tensor:
@@ -155,8 +164,11 @@ class RolloutEngine:
         [B*R, N, d_c] appended to ``kept_meta`` when given)."""
         incremental = caches is not None and frame > self.cfg.current_index
         first = frame if incremental else 0
-        work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
-        env = self.foundation.encode_frames(work, first, frame + 1, None if caches is None else caches.map_ctx)
+        if caches is not None and caches.history_env is not None and not incremental:
+            env, caches.history_env = caches.history_env, None  # the first step: the shared history
+        else:
+            work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
+            env = self.foundation.encode_frames(work, first, frame + 1, None if caches is None else caches.map_ctx)
         keys = buf.batch.agent_keys()[:, :, first:frame + 1]  # [B*R, N, F]
         if self._uses_predictor(buf) and (self.cfg.meta_horizon == "frame" or frame == self.cfg.current_index):
             meta_logits = self._meta_logits(buf, env, keys, frame, caches, incremental)
