@@ -139,7 +139,7 @@ def main() -> None:
     p.add_argument("--val-every", type=int, default=16, help="optimizer steps between validations")
     p.add_argument("--rollouts", type=int, default=4, help="rollouts per scene for minADE")
     p.add_argument("--rollout-scenes", type=int, default=8)
-    p.add_argument("--steps", type=int, default=None, help="stop after N optimizer steps (with --reference)")
+    p.add_argument("--steps", type=int, default=None, help="optimizer steps (with --reference / --against)")
     p.add_argument("--reference", action="store_true", help="fast path vs speed.compile=false at the same steps")
     p.add_argument("--against", action="append", default=[], help="override compared at the same steps (with --steps)")
     p.add_argument("--keep", default=None, help="folder for the compared runs (kept; default: a temporary one)")

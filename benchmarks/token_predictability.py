@@ -23,7 +23,18 @@ from arma.training.dataset import CacheDataset
 
 ROOT = Path(__file__).resolve().parents[1]
 STOPPED = 0.3  # m/s, the labeler's stationary speed
+SPEED_BINS = 40  # 1 m/s bins of the speed context; faster agents share the last
 NONE = -1
+
+
+def previous(tokens: np.ndarray, k: int) -> np.ndarray:
+    """tokens [N, T] -> the token k frames before each frame [N, T] (NONE before the window)."""
+    return np.concatenate((np.full_like(tokens[:, :k], NONE), tokens[:, :-k]), axis=1)
+
+
+def scored(tokens: np.ndarray) -> np.ndarray:
+    """[N, T] bool: frames with a token and a previous one (the trivial baselines' rows)."""
+    return (tokens >= 0) & (previous(tokens, 1) >= 0)
 
 
 def frames(samples: list[dict]) -> dict[str, np.ndarray]:
@@ -31,14 +42,13 @@ def frames(samples: list[dict]) -> dict[str, np.ndarray]:
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ("target", "prev", "prev2", "type", "speed", "moving")}
     for s in samples:
         tokens = s["tokens"].astype(np.int64)  # [N, T]
-        prev = np.concatenate((np.full_like(tokens[:, :1], NONE), tokens[:, :-1]), axis=1)
-        prev2 = np.concatenate((np.full_like(tokens[:, :2], NONE), tokens[:, :-2]), axis=1)
         speed = np.nan_to_num(s["recon_state"][..., 3].astype(np.float64))  # [N, T] at frame t
-        scored = (tokens >= 0) & (prev >= 0)
+        rows = scored(tokens)
         kind = np.broadcast_to(s["agent_type"].astype(np.int64)[:, None], tokens.shape)
-        for key, value in (("target", tokens), ("prev", prev), ("prev2", prev2), ("type", kind),
-                           ("speed", np.clip(speed, 0, 39).astype(np.int64)), ("moving", speed >= STOPPED)):
-            cols[key].append(value[scored])
+        for key, value in (("target", tokens), ("prev", previous(tokens, 1)), ("prev2", previous(tokens, 2)),
+                           ("type", kind), ("speed", np.clip(speed, 0, SPEED_BINS - 1).astype(np.int64)),
+                           ("moving", speed >= STOPPED)):
+            cols[key].append(value[rows])
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
@@ -62,7 +72,7 @@ def context_keys(f: dict[str, np.ndarray], vocab: int) -> dict[str, np.ndarray]:
     v = vocab + 1  # NONE -> index vocab
     prev, prev2 = f["prev"] % v, f["prev2"] % v
     return {"previous token": prev, "two previous tokens": prev2 * v + prev,
-            "previous token + type + speed": (f["type"] * 40 + f["speed"]) * v + prev}
+            "previous token + type + speed": (f["type"] * SPEED_BINS + f["speed"]) * v + prev}
 
 
 def count_predictions(train: dict[str, np.ndarray], val: dict[str, np.ndarray], vocab: int) -> dict[str, np.ndarray]:
@@ -84,9 +94,7 @@ def model_predictions(ckpt: Path, samples: list[dict]) -> np.ndarray:
         for s in samples:
             batch = collate_samples([s])
             logits = foundation(batch.inputs)[0]  # [N, T, d_a]
-            tokens = s["tokens"].astype(np.int64)
-            prev = np.concatenate((np.full_like(tokens[:, :1], NONE), tokens[:, :-1]), axis=1)
-            preds.append(logits.argmax(-1).numpy()[(tokens >= 0) & (prev >= 0)])
+            preds.append(logits.argmax(-1).numpy()[scored(s["tokens"].astype(np.int64))])
     return np.concatenate(preds)
 
 
