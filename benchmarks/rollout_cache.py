@@ -101,7 +101,7 @@ def main() -> None:
     frames = args.current + 1 + args.steps
     cfg = ModelConfig(d_model=64, num_heads=4, num_env_layers=3, num_time_layers=3, d_a=N_ACC * N_YAW,
                       map_points=args.points, dropout=0.0, max_frames=frames, map_neighbors=0,
-                      agent_feature_frequencies=0)  # the model the README's figures were measured with
+                      agent_feature_frequencies=0, prev_token=False)  # the README figures' model
     torch.manual_seed(args.seed)
     model = FoundationModel(cfg).eval()
     sizes = RandomSceneSizes(scenes=1, agents=args.agents, frames=frames, polylines=args.polylines,

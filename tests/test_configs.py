@@ -271,7 +271,7 @@ def test_dataclass_defaults_equal_the_yaml(tmp_path: Path) -> None:
     train.py builds from conf/ (``speed`` is exempt: each entry point picks its own, documented in its YAML)."""
     cfg = _compose("train", tmp_path)
     model, defaults = resolved_model_config(cfg), dataclasses.asdict(ModelConfig())
-    assert model == {k: defaults[k] for k in model}
+    assert model == {k: _plain(defaults[k]) for k in model}
     assert set(defaults) - set(model) == {"num_agent_types", "num_map_types", "num_signal_states", "num_modes",
                                           "future_frames"}  # codes of arma.data.codes, and model=regression's:
     regression = resolved_model_config(_compose("train", tmp_path, "model=regression", "stage=regression"))

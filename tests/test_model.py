@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -18,6 +19,8 @@ from arma.models import (
     ModelConfigError,
     model_config,
 )
+from arma.models.checkpoint import load_trained
+from arma.models.encoders import agent_features
 from arma.models.fusion import nearest_map_tokens
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.models.rope import pair_geometry, pose_scores, rope_1d, rope_2d
@@ -26,7 +29,11 @@ SIZES = RandomSceneSizes(scenes=2, agents=4, frames=8, polylines=5, points=4, at
 NEIGHBORS = 4  # map_neighbors < SIZES.polylines: each agent-frame reads a strict subset of the map
 TINY = dict(d_model=16, num_heads=2, num_env_layers=2, num_time_layers=2, num_meta_layers=2, d_a=11,
             map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0, max_frames=16, env_frame_chunk=3,
-            agent_feature_frequencies=2)
+            agent_feature_frequencies=2, prev_token=False)
+
+
+# model.prev_token on a 3 x 4 grid wide enough for the random scenes' accelerations and yaw rates
+PREV_TOKEN = dict(prev_token=True, d_a=12, acc_bins=(-20.0, 0.0, 20.0), yaw_bins=(-8.0, -1.0, 1.0, 8.0))
 
 
 def tiny_cfg(**overrides: object) -> ModelConfig:
@@ -83,10 +90,12 @@ def test_logits_shapes(scene: tuple[ModelConfig, ModelBatch]) -> None:
 
 @pytest.mark.parametrize(("dtype", "atol"), [(torch.float64, 1e-12), (torch.float32, 5e-6)])
 @pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
-@pytest.mark.parametrize("ratio", [0.0, 0.5, 1.0])
+@pytest.mark.parametrize(("kernels", "ratio"), [("reference", 0.0), ("reference", 0.5), ("reference", 1.0),
+                                                ("compiled", 0.5)], indirect=["kernels"])
 def test_se2_invariance(ratio: float, neighbors: int, dtype: torch.dtype, atol: float, kernels: str) -> None:
     """Moving the whole scene leaves every logit unchanged: to 1e-12 in float64 (seen 6e-16; float32 poses
-    give 1e-7), to 5e-6 in float32 (seen 4e-7; a 1e-5·x leak into the relative pose gives 2e-5)."""
+    give 1e-7), to 5e-6 in float32 (seen 4e-7; a 1e-5·x leak into the relative pose gives 2e-5). The compiled
+    kernels run at ratio 0.5, which has heads of both kinds (each other ratio is one more compilation)."""
     cfg = tiny_cfg(position_head_ratio=ratio, map_neighbors=neighbors)
     batch = random_batch(SIZES, seed=3).cast(dtype)
     nets, meta = [net.to(dtype) for net in models(cfg)], meta_labels(batch, cfg.d_c)
@@ -116,8 +125,12 @@ def test_relative_pose_matters(scene: tuple[ModelConfig, ModelBatch]) -> None:
 @pytest.mark.parametrize("neighbors", [0, NEIGHBORS])
 @pytest.mark.parametrize("t", [0, 3, 6])
 def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int, kernels: str) -> None:
-    _, batch = scene
-    cfg = tiny_cfg(map_neighbors=neighbors)
+    assert_causal(tiny_cfg(map_neighbors=neighbors), scene[1], t)
+
+
+def assert_causal(cfg: ModelConfig, batch: ModelBatch, t: int) -> None:
+    """Outputs at frames <= t ignore every input after t (states, validity, signals, meta-actions); later ones
+    read them."""
     meta = meta_labels(batch, cfg.d_c)
     nets = models(cfg)
     ref = all_outputs(*nets, batch, meta)
@@ -133,6 +146,24 @@ def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int
     for name in ref:
         torch.testing.assert_close(out[name][:, :, :t + 1], ref[name][:, :, :t + 1], atol=1e-9, rtol=0, msg=name)
         assert (out[name][:, :, t + 1:] - ref[name][:, :, t + 1:]).abs().max() > 1e-4, name
+
+
+def test_previous_token_input_keeps_invariance_and_causality(scene: tuple[ModelConfig, ModelBatch]) -> None:
+    """``model.prev_token``: still SE(2)-invariant and causal, and the embedding is read."""
+    cfg, batch = tiny_cfg(**PREV_TOKEN), scene[1]
+    nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
+    ref = all_outputs(*nets, batch, meta)
+    moved = all_outputs(*nets, se2(batch, angle=-0.7, shift=(-40.0, 95.0)), meta)
+    keys = batch.agent_keys()
+    for name in ref:
+        torch.testing.assert_close(moved[name][keys], ref[name][keys], atol=1e-12, rtol=0, msg=name)
+    assert_causal(cfg, batch, t=3)
+    read = nets[0].agent_encoder.previous.tokens(agent_features(batch.agent_state, batch.agent_size,
+                                                                batch.agent_valid, cfg.dt))
+    assert len(read[keys].unique()) >= 6  # the random scene reaches many of the 13 rows
+    with torch.no_grad():
+        nets[0].agent_encoder.previous.embed.weight.zero_()
+    assert (all_outputs(*nets, batch, meta)["found"] - ref["found"]).abs().max() > 1e-3
 
 
 def test_meta_prediction_reads_only_past_labels(scene: tuple[ModelConfig, ModelBatch]) -> None:
@@ -304,6 +335,9 @@ def se2_pose(pose: torch.Tensor, angle: float = -0.7, shift: tuple[float, float]
     ({"num_time_layers": 0}, "model.num_time_layers"),
     ({"map_points": 1}, "model.map_points"),
     ({"map_neighbors": -1}, "model.map_neighbors"),
+    ({"prev_token": True, "d_a": 11}, "model.prev_token"),
+    ({"acc_bins": (1.0, 0.5)}, "model.acc_bins"),
+    ({"yaw_bins": ()}, "model.yaw_bins"),
 ])
 def test_config_errors_name_the_key(overrides: dict[str, object], key: str) -> None:
     with pytest.raises(ModelConfigError, match=key.replace(".", r"\.")):
@@ -327,3 +361,19 @@ def test_pairwise_position_heads_equal_factorised_rope_2d_for_unrotated_queries(
     pairwise = pose_scores(q, k, pair_geometry(pq, pk, 8, 100.0, 1), position_heads=1)
     factorised = rope_2d(q, pq[:, :2], 100.0) @ rope_2d(k, pk[:, :2], 100.0).transpose(-1, -2)
     torch.testing.assert_close(pairwise, factorised, atol=1e-10, rtol=0)
+
+
+def test_checkpoint_saved_before_prev_token_loads_without_it(tmp_path: Path) -> None:
+    """A checkpoint whose model config predates ``model.prev_token`` is rebuilt as it was trained (no embedding)."""
+    cfg = tiny_cfg()
+    torch.manual_seed(0)
+    model = FoundationModel(cfg).eval()
+    saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("prev_token", "acc_bins", "yaw_bins")}
+    path = tmp_path / "old.ckpt"
+    torch.save({"hyper_parameters": {"name": "foundation", "model": saved},
+                "state_dict": {f"foundation.{k}": v for k, v in model.state_dict().items()}}, path)
+    nets = load_trained(path)
+    batch = random_batch(SIZES, seed=3)
+    assert not nets.cfg.prev_token and nets.foundation.agent_encoder.previous is None
+    with torch.no_grad():
+        torch.testing.assert_close(nets.foundation(batch), model(batch), atol=0, rtol=0)

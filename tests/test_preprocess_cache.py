@@ -7,13 +7,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from helpers import run_script
 from omegaconf import OmegaConf
 
 from arma.data import iter_scenes
 from arma.data.codes import POLYGON_TYPES, AgentType, SignalState
+from arma.data.scene import DT
 from arma.data.synthetic import make_scene
 from arma.labels import META_ACTION_NAMES, NUM_META_ACTIONS, MetaAction, label_config, long_interval_labels
+from arma.models import ModelConfig
+from arma.models.encoders import PreviousToken, agent_features
 from arma.preprocess.cache import sample_files
 from arma.preprocess.map_tokens import MapTokenConfig, map_tokens
 from arma.preprocess.stats import dataset_statistics
@@ -185,3 +189,22 @@ def test_cache_is_byte_identical_across_runs(tmp_path: Path) -> None:
     assert sum(p.suffix == ".npz" for p in files[0]) == len(sample_files(caches[0])) > 0
     for rel in files[0]:
         assert (caches[0] / rel).read_bytes() == (caches[1] / rel).read_bytes(), rel
+
+
+def test_previous_token_input_is_the_token_the_states_were_built_from(sumo_tiny_val: Path) -> None:
+    """``model.prev_token`` reads the token of step t-1 -> t off the reconstructed states; on real samples it is the
+    cached token wherever the speed was not clamped at 0 within the step (then the visible deceleration is smaller)."""
+    encoder = PreviousToken(ModelConfig(prev_token=True))
+    compared = 0
+    for path in sample_files(_cache(sumo_tiny_val)):
+        with np.load(path) as s:
+            state, valid = torch.from_numpy(s["recon_state"])[None], torch.from_numpy(s["recon_valid"])[None]
+            size = torch.from_numpy(s["agent_size"].astype(np.float32))[None]
+            read = encoder.tokens(agent_features(state, size, valid, DT))[0]  # [N, T]
+            tokens = torch.from_numpy(s["tokens"].astype(np.int64))
+        has_previous = torch.cat((torch.zeros_like(valid[0, :, :1]), valid[0, :, :-1]), 1) & valid[0]
+        assert torch.equal(read == encoder.none, ~has_previous)
+        step = (tokens[:, :-1] >= 0) & valid[0, :, 1:] & valid[0, :, :-1] & (state[0, :, 1:, 3] > 0.0)
+        assert torch.equal(read[:, 1:][step], tokens[:, :-1][step])
+        compared += int(step.sum())
+    assert compared > 5_000

@@ -15,7 +15,8 @@ from arma.models.regression import RegressionModel
 SIZES = RandomSceneSizes(scenes=2, agents=5, frames=10, polylines=5, points=4, attr_dim=2)
 CURRENT = 5  # history frames 0 .. 5, future frames 6 .. 9
 CFG = ModelConfig(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=1, d_a=9, map_points=SIZES.points,
-                  map_attr_dim=SIZES.attr_dim, future_frames=4, max_frames=SIZES.frames, num_modes=3, dropout=0.0)
+                  map_attr_dim=SIZES.attr_dim, future_frames=4, max_frames=SIZES.frames, num_modes=3, dropout=0.0,
+                  prev_token=False)
 FUTURE = slice(CURRENT + 1, CURRENT + 1 + CFG.future_frames)
 
 

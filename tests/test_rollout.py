@@ -9,6 +9,7 @@ import torch
 from helpers import random_injector
 
 from arma.models import FoundationModel, MetaActionInjector, MetaActionPredictor, ModelBatch, ModelConfig
+from arma.models.encoders import agent_features
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.rollout import MetaSource, RolloutConfig, RolloutEngine, SamplingConfig, filter_logits, sample_tokens
 from arma.rollout.euler import control_table, euler_step_fn
@@ -19,7 +20,7 @@ SIZES = RandomSceneSizes(scenes=2, agents=3, frames=CURRENT + 1 + STEPS, polylin
                          valid_share=0.8)
 CFG = ModelConfig(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1,
                   d_a=N_ACC * N_YAW, map_points=SIZES.points, map_attr_dim=SIZES.attr_dim, dropout=0.0,
-                  max_frames=CURRENT + 1 + STEPS, env_frame_chunk=4)
+                  max_frames=CURRENT + 1 + STEPS, env_frame_chunk=4, prev_token=False)
 STEP_FN = euler_step_fn(control_table(N_ACC, N_YAW, acc_max=3.0, yaw_max=0.5), dt=CFG.dt)
 
 
@@ -27,6 +28,10 @@ STEP_FN = euler_step_fn(control_table(N_ACC, N_YAW, acc_max=3.0, yaw_max=0.5), d
 def nets() -> tuple[FoundationModel, MetaActionPredictor, MetaActionInjector]:
     torch.manual_seed(0)
     return FoundationModel(CFG), MetaActionPredictor(CFG), random_injector(CFG)
+
+
+# model.prev_token on the grid of STEP_FN's control table
+PREV_TOKEN = dict(prev_token=True, acc_bins=(-3.0, 0.0, 3.0), yaw_bins=(-0.5, 0.0, 0.5))
 
 
 @pytest.fixture(scope="module", params=[0, 2], ids=["all_map", "map_neighbors_2"])
@@ -81,6 +86,27 @@ def test_cached_matches_full_recompute_with_injections(any_nets: tuple, batch: M
     full = rollout(any_nets, batch, full=True, source=source, forced=forced, horizon=horizon)
     torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)
     assert torch.equal(cached.tokens, full.tokens) and torch.equal(cached.meta_actions, full.meta_actions)
+
+
+def test_previous_token_input_reads_the_sampled_tokens(batch: ModelBatch) -> None:
+    """With ``model.prev_token`` the token read off frame t + 1 of a rollout is the one sampled at t, and the
+    cached rollout (injected, predicted meta-actions) is still the full recompute."""
+    cfg = dataclasses.replace(CFG, **PREV_TOKEN)
+    torch.manual_seed(0)
+    found = FoundationModel(cfg)
+    nets = (found, MetaActionPredictor(cfg), random_injector(cfg))
+    forced = schedule(batch, agent=1, start=CURRENT + 1, frames=2, action=5)
+    out = rollout(nets, batch, full=False, source=MetaSource.PREDICTED, forced=forced)
+    full = rollout(nets, batch, full=True, source=MetaSource.PREDICTED, forced=forced)
+    torch.testing.assert_close(out.logits, full.logits, atol=1e-4, rtol=0)
+    assert torch.equal(out.tokens, full.tokens) and torch.equal(out.meta_actions, full.meta_actions)
+    flat = out.states[..., CURRENT:, :].flatten(0, 2)[:, None]  # [B·R·N, 1, STEPS + 1, 4] current + rolled out
+    size = batch.agent_size[:, None].expand(-1, ROLLOUTS, -1, -1).flatten(0, 2)[:, None]  # [B·R·N, 1, 3]
+    read = found.agent_encoder.previous.tokens(agent_features(flat, size, torch.ones(flat.shape[:3], dtype=bool),
+                                                              cfg.dt))[:, 0, 1:]  # [B·R·N, STEPS]
+    sampled = out.tokens.flatten(0, 2)
+    moving = (flat[:, 0, 1:, 3] > 0) & (sampled >= 0)
+    assert moving.sum() > 10 and torch.equal(read[moving], sampled[moving])
 
 
 def test_injection_schedule_is_in_force_then_hands_back(nets: tuple, batch: ModelBatch) -> None:

@@ -8,6 +8,7 @@ model:
   map_neighbors: 0             # every map token, as the paper
   dropout: 0.1
   agent_feature_frequencies: 0  # the raw agent features
+  prev_token: false            # no previous-token embedding: the paper's agent tokens
 loader:
   batch_size: 8
   num_workers: 8

@@ -208,7 +208,7 @@ class TrainApp(Common):
     test: bool
     speed: SpeedConfig
     loader: Loader
-    model: Annotated[ModelConfig, Derived("d_a", "d_c")]
+    model: Annotated[ModelConfig, Derived("d_a", "d_c", "acc_bins", "yaw_bins")]
     stage: Stage
     trainer: Trainer
     logger: NotRequired[Instances | None]

@@ -9,7 +9,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from arma.models.config import ModelConfig, model_config
+from arma.models.config import LEGACY_DEFAULTS, ModelConfig, model_config
 from arma.models.foundation import FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
 from arma.models.regression import RegressionModel
@@ -67,7 +67,7 @@ def load_trained(path: str | Path, map_location: str | torch.device = "cpu") -> 
                               f"({sorted(STAGE_NETWORKS)})")
     if "model" not in hparams:
         raise CheckpointError(f"{path}: no hyper_parameters.model (not a checkpoint of arma's train.py)")
-    cfg = model_config(hparams["model"])
+    cfg = model_config({**LEGACY_DEFAULTS, **hparams["model"]})
     state = checkpoint["state_dict"]
     nets = TrainedNetworks(path=path, stage=stage, cfg=cfg, init_checkpoint=(hparams.get("init") or {}).get("ckpt"))
     for name in STAGE_NETWORKS[stage][0]:

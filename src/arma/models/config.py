@@ -14,15 +14,29 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from omegaconf import OmegaConf
 
 from arma.data.codes import AgentType, MapType, SignalState
 from arma.data.scene import DT
+from arma.kinematics.config import VocabConfig
+from arma.kinematics.vocab import axis_bins
 from arma.labels.meta_action import NUM_META_ACTIONS
 
 ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
 KEY_PREFIX = "model"
 MODEL_KINDS = ("arma", "regression")
+# model.* keys added after the first checkpoints: what a run saved without them was built with
+LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False}
+
+
+def _default_bins(axis: str) -> tuple[float, ...]:
+    """Bin centres of one axis of the default token vocabulary (``tokens.vocab``), float32 values as ActionVocab
+    holds them."""
+    v = VocabConfig()
+    lo, hi = getattr(v, f"{axis}_range")
+    bins = axis_bins(lo, hi, getattr(v, f"n_{axis}"), getattr(v, f"{axis}_power"))
+    return tuple(bins.to(torch.float32).tolist())
 
 
 class ModelConfigError(ValueError):
@@ -51,6 +65,9 @@ class ModelConfig:
     ffn_mult: int = 4  # FFN hidden width = ffn_mult * d_model
     dropout: float = 0.0  # the CPU default; the paper's 0.1 in experiment=paper
     agent_feature_frequencies: int = 8  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
+    prev_token: bool = True  # embed the control token between the previous and the current frame as an input
+    acc_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("acc"))  # token grid
+    yaw_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("yaw"))  # (m/s², rad/s)
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
     rope_time_base: float = 100.0  # θ_i = base^(-2i/d) of the 1D time RoPE (frame⁻¹)
     dt: float = DT  # s, frame period (agent encoder's finite differences)
@@ -62,6 +79,8 @@ class ModelConfig:
     future_frames: int = 80  # frames the regression baseline regresses after the current one
 
     def __post_init__(self) -> None:
+        for name in ("acc_bins", "yaw_bins"):
+            object.__setattr__(self, name, tuple(float(b) for b in getattr(self, name)))
         for name in ("d_model", "num_heads", "num_env_layers", "num_time_layers", "num_meta_layers", "d_a",
                      "d_c", "map_points", "map_subgraph_layers", "num_agent_types", "num_map_types",
                      "num_signal_states", "ffn_mult", "max_frames"):
@@ -90,6 +109,14 @@ class ModelConfig:
         _require("rope_position_base", self.rope_position_base, self.rope_position_base > 1.0, "must be > 1")
         _require("rope_time_base", self.rope_time_base, self.rope_time_base > 1.0, "must be > 1")
         _require("dt", self.dt, self.dt > 0.0, "must be > 0")
+        for name in ("acc_bins", "yaw_bins"):
+            bins = getattr(self, name)
+            _require(name, bins, len(bins) >= 1 and all(a < b for a, b in zip(bins, bins[1:], strict=False)),
+                     "must be a non-empty ascending list of bin centres")
+        _require("prev_token", self.prev_token,
+                 not self.prev_token or len(self.acc_bins) * len(self.yaw_bins) == self.d_a,
+                 f"needs len(model.acc_bins) * len(model.yaw_bins) = model.d_a={self.d_a} "
+                 f"(got {len(self.acc_bins)} * {len(self.yaw_bins)})")
 
     @property
     def head_dim(self) -> int:

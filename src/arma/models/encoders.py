@@ -42,8 +42,42 @@ def fourier_features(features: Tensor, frequencies: int) -> Tensor:
     return torch.cat((features, angle.sin(), angle.cos()), dim=-1)
 
 
+def _mids(bins: tuple[float, ...]) -> Tensor:
+    """Boundaries between sorted bin centres [n] -> [n - 1]."""
+    centres = torch.tensor(bins, dtype=torch.float64)
+    return 0.5 * (centres[1:] + centres[:-1])
+
+
+class PreviousToken(nn.Module):
+    """Embedding of the control token that led from the previous frame to the current one (``model.prev_token``).
+
+    The token is read off the agent features (the nearest grid point of the acceleration and yaw rate), so it
+    needs no input beyond the states and is exactly the token the states were rolled out with, wherever the
+    speed was not clamped at 0 within the step; frames without a previous frame get their own row.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.register_buffer("acc_mids", _mids(cfg.acc_bins), persistent=False)  # [n_acc - 1]
+        self.register_buffer("yaw_mids", _mids(cfg.yaw_bins), persistent=False)  # [n_yaw - 1]
+        self.n_yaw = len(cfg.yaw_bins)
+        self.none = cfg.d_a
+        self.embed = nn.Embedding(cfg.d_a + 1, cfg.d_model)
+
+    def tokens(self, features: Tensor) -> Tensor:
+        """features [..., 7] (AGENT_FEATURES) -> [...] long, d_a where there is no previous frame."""
+        acc = torch.bucketize(features[..., 4].contiguous(), self.acc_mids.to(features.dtype))
+        yaw = torch.bucketize(features[..., 5].contiguous(), self.yaw_mids.to(features.dtype))
+        return torch.where(features[..., 6] > 0.5, acc * self.n_yaw + yaw, self.none)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """features [..., 7] -> [..., D]."""
+        return self.embed(self.tokens(features))
+
+
 class AgentEncoder(nn.Module):
-    """MLP over per-frame scalars (optionally with their Fourier features) plus an agent-type embedding."""
+    """MLP over per-frame scalars (optionally with their Fourier features) plus an agent-type embedding and,
+    with ``model.prev_token``, an embedding of the previous control token."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -51,12 +85,14 @@ class AgentEncoder(nn.Module):
         width = len(AGENT_FEATURES) * (1 + 2 * self.frequencies)
         self.mlp = mlp(width, cfg.d_model, cfg.d_model)
         self.type_embed = nn.Embedding(cfg.num_agent_types, cfg.d_model)
+        self.previous = PreviousToken(cfg) if cfg.prev_token else None
         self.dt = cfg.dt
 
     def forward(self, state: Tensor, size: Tensor, agent_type: Tensor, valid: Tensor) -> Tensor:
         """state [B, N, F, 4], size [B, N, 3], agent_type [B, N], valid [B, N, F] -> [B, N, F, D]."""
-        features = fourier_features(agent_features(state, size, valid, self.dt), self.frequencies)
-        return self.mlp(features) + self.type_embed(agent_type)[:, :, None, :]
+        features = agent_features(state, size, valid, self.dt)  # [B, N, F, 7]
+        out = self.mlp(fourier_features(features, self.frequencies)) + self.type_embed(agent_type)[:, :, None, :]
+        return out if self.previous is None else out + self.previous(features)
 
 
 class SubgraphLayer(nn.Module):

@@ -11,12 +11,14 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from arma.models.config import LEGACY_DEFAULTS
+
 log = logging.getLogger(__name__)
 
 # model.* keys that shape the foundation's weights: a run differing in one of them cannot be loaded
 FOUNDATION_KEYS = ("d_model", "num_heads", "position_head_ratio", "num_env_layers", "num_time_layers", "d_a",
                    "map_points", "map_attr_dim", "map_subgraph_layers", "ffn_mult", "num_agent_types",
-                   "num_map_types", "num_signal_states")
+                   "num_map_types", "num_signal_states", "prev_token")
 DROPPED_OVERRIDES = ("stage", "foundation_ckpt", "model.hist_ma", "stage.", "ckpt_path", "hydra.")
 
 
@@ -45,7 +47,7 @@ def _matches(run_dir: Path, data_name: str, model: Mapping[str, Any]) -> bool:
     if "fit" not in json.loads(metrics_path.read_text()):
         return False
     theirs = cfg.get("model", {})
-    return all(theirs.get(k) == model.get(k) for k in FOUNDATION_KEYS if k in model)
+    return all(theirs.get(k, LEGACY_DEFAULTS.get(k)) == model.get(k) for k in FOUNDATION_KEYS if k in model)
 
 
 def newest_foundation_run(search_root: Path, data_name: str, model: Mapping[str, Any]) -> Path | None:

@@ -28,9 +28,11 @@ def resolved_model_config(cfg: DictConfig) -> dict[str, Any]:
     """``cfg.model`` with ``d_a`` taken from the token vocabulary and ``d_c`` from the meta-action classes;
     validated (errors name the key)."""
     model = OmegaConf.to_container(cfg.model, resolve=True)
-    derived = {"d_a": (ActionVocab.from_config(tokens_config(cfg.tokens).vocab).size,
-                       "the token vocabulary ({} = tokens.vocab.n_acc * n_yaw)"),
-               "d_c": (NUM_META_ACTIONS, "the meta-action classes ({} in arma.labels.MetaAction)")}
+    vocab = ActionVocab.from_config(tokens_config(cfg.tokens).vocab)
+    derived = {"d_a": (vocab.size, "the token vocabulary ({} = tokens.vocab.n_acc * n_yaw)"),
+               "d_c": (NUM_META_ACTIONS, "the meta-action classes ({} in arma.labels.MetaAction)"),
+               "acc_bins": (vocab.acc_bins.tolist(), "the token vocabulary's acceleration bins {}"),
+               "yaw_bins": (vocab.yaw_bins.tolist(), "the token vocabulary's yaw-rate bins {}")}
     for key, (value, source) in derived.items():
         if model.get(key) not in (None, value):
             raise ValueError(f"model.{key}={model[key]} does not match {source.format(value)}; "
@@ -120,7 +122,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             cfg.trainer.precision = checked_precision(cfg.trainer.precision, str(cfg.trainer.get("accelerator")))
     model_cfg = resolved_model_config(cfg)
     with open_dict(cfg):
-        cfg.model.d_a, cfg.model.d_c = model_cfg["d_a"], model_cfg["d_c"]
+        for key in ("d_a", "d_c", "acc_bins", "yaw_bins"):
+            cfg.model[key] = model_cfg[key]
     resume = resume_path(cfg)
     resolve_init(cfg, resume)
     datamodule = build_datamodule(cfg)
