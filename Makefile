@@ -5,6 +5,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
+# pytest-xdist workers for `make test`: one per core (each test file on one worker); 0 = all in one process
+TEST_WORKERS ?= auto
 
 PROFILE ?= cpu
 DEMO := outputs/paper/demo
@@ -46,7 +48,7 @@ data: $(STAMP)
 	$(BIN)/python prepare.py data=sumo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

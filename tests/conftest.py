@@ -1,7 +1,8 @@
-"""Session fixtures: a tiny SUMO dataset generated once through the real CLI."""
+"""Session fixtures: a tiny SUMO dataset generated once through the real CLI (once per pytest-xdist worker)."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +11,16 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from helpers import run_script  # noqa: E402
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (``make test`` runs one worker per core), each worker and the processes it starts use
+    one intra-op thread: the workers share the cores, and the tests' tiny models run no faster on more."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        os.environ["OMP_NUM_THREADS"] = "1"
+        torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -27,9 +27,10 @@ def test_pair_scores_equal_the_rotated_key_dot_product() -> None:
     torch.testing.assert_close(rotary_pair_scores(q, k, angle.cos(), angle.sin()), explicit, atol=1e-12, rtol=0)
 
 
-@pytest.mark.parametrize("neighbors", [0, 4])
-def test_compiled_logits_and_gradients_match_the_reference(neighbors: int) -> None:
-    cfg = tiny_cfg(map_neighbors=neighbors)
+def test_compiled_logits_and_gradients_match_the_reference() -> None:
+    """float32 logits and gradients with the nearest-map-token reads (the default; the float64 test below
+    covers reading the whole map)."""
+    cfg = tiny_cfg(map_neighbors=4)
     batch = random_batch(SIZES, seed=3)
     torch.manual_seed(0)
     model = FoundationModel(cfg)
@@ -53,8 +54,9 @@ def test_compiled_logits_and_gradients_match_the_reference(neighbors: int) -> No
 
 
 def test_compiled_outputs_of_every_module_match_float64() -> None:
-    """Foundation, injected and meta-action logits through the compiled kernels, float64 (to 1e-10)."""
-    cfg = tiny_cfg(map_neighbors=4)
+    """Foundation, injected and meta-action logits through the compiled kernels, float64 (to 1e-10), every
+    agent-frame reading the whole map."""
+    cfg = tiny_cfg(map_neighbors=0)
     batch = random_batch(SIZES, seed=3).cast(torch.float64)
     nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
     ref = all_outputs(*nets, batch, meta)
