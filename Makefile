@@ -5,8 +5,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
-# pytest-xdist workers for `make test`: one per core (each test file on one worker); 0 = all in one process
-TEST_WORKERS ?= auto
+# pytest-xdist workers for `make test`: one per logical CPU (each test file on one worker); 0 = all in one process
+TEST_WORKERS ?= logical
 
 PROFILE ?= cpu
 DEMO := outputs/paper/demo
