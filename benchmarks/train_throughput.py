@@ -11,7 +11,8 @@ time to the reference (eager kernels, dropout 0.1, plain shuffled batches = the 
 
     .venv/bin/python benchmarks/train_throughput.py [--warmup 3] [--measure 6] [--bf16] [--no-ddp] [override ...]
 
-Default data: data=sumo (after `python prepare.py data=sumo`), loader.batch_size as configured (8).
+Default overrides: data=sumo (after `python prepare.py data=sumo`) loader.batch_size=8 (the batch every figure in
+the README was measured with; train.py's CPU default is 4).
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def parse() -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("--bf16", action="store_true", help="also measure trainer.precision=bf16-mixed on the defaults")
     p.add_argument("--no-ddp", action="store_true", help="skip the DDP comparison")
     args, overrides = p.parse_known_args()
-    return args, overrides or ["data=sumo"]
+    return args, overrides or ["data=sumo", "loader.batch_size=8"]
 
 
 def main() -> None:

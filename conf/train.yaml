@@ -31,7 +31,7 @@ speed:
   compile: true          # compiled (fused) rotary kernels; false = the eager reference. Falls back with a warning
 
 loader:
-  batch_size: 8          # scenes per batch and process (paper: 64 on 8 GPUs)
+  batch_size: 4          # scenes per batch and process (paper: 64 on 8 GPUs); 4 learns most per minute on 2 cores
   num_workers: 0         # DataLoader worker processes
   bucket_batches: 16     # batches sorted by agent count together (less padding); 0 = plain shuffled batches
   limit_scenes:          # N scenes of a split spread evenly over it (every network; null = all); CPU-sized

@@ -1,5 +1,6 @@
 # make paper: every table on the default SUMO data on 2 CPU cores (README, "Reproducing the tables").
-# Training length is counted in optimizer steps (32 per epoch of the 256 default train scenes at batch 8), not
+# Training length is counted in optimizer steps (32 per epoch of the 256 default train scenes at the profile's
+# batch 8, sized before the train.py default moved to 4; the measured sizes below hold for batch 8), not
 # timed, so a run is the same run on any machine; the README gives the measured seconds per step behind the sizes.
 # The fine-tuned variants validate on 32 val scenes (a 128-scene validation costs ~70 s, a fifth of such a run).
 # CPU-profile deviations (named in the README and the tables' captions):
@@ -10,7 +11,7 @@
 name: cpu
 data: sumo
 prepare: [data=sumo]
-train: [trainer.max_epochs=1000, "callbacks.rich_progress_bar=null"]
+train: [trainer.max_epochs=1000, "callbacks.rich_progress_bar=null", loader.batch_size=8]
 needs: {joint: foundation, joint_nohist: foundation, long_interval: foundation}
 shared: [foundation]
 variant_train:
