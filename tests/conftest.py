@@ -14,7 +14,7 @@ from helpers import run_script  # noqa: E402
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Under pytest-xdist (``make test`` runs one worker per core), each worker and the processes it starts use
+    """Under pytest-xdist (``make test`` runs one worker per logical CPU), each worker and the processes it starts use
     one intra-op thread: the workers share the cores, and the tests' tiny models run no faster on more."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
         import torch

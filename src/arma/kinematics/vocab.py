@@ -34,15 +34,17 @@ def _nearest(bins: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
 
 
 class ActionVocab(nn.Module):
-    """Buffers-only module: ``encode`` controls to tokens (nearest bin), ``decode`` tokens to controls."""
+    """Buffers-only module: ``encode`` controls to tokens (nearest bin), ``decode`` tokens to controls.
+
+    ``persistent=False`` keeps the bins out of a parent module's state dict (they follow from its config)."""
 
     acc_bins: torch.Tensor
     yaw_bins: torch.Tensor
 
-    def __init__(self, acc_bins: torch.Tensor, yaw_bins: torch.Tensor):
+    def __init__(self, acc_bins: torch.Tensor, yaw_bins: torch.Tensor, persistent: bool = True):
         super().__init__()
-        self.register_buffer("acc_bins", acc_bins.to(torch.float32))  # [n_acc]
-        self.register_buffer("yaw_bins", yaw_bins.to(torch.float32))  # [n_yaw]
+        self.register_buffer("acc_bins", acc_bins.to(torch.float32), persistent=persistent)  # [n_acc]
+        self.register_buffer("yaw_bins", yaw_bins.to(torch.float32), persistent=persistent)  # [n_yaw]
 
     @classmethod
     def from_config(cls, cfg: VocabConfig) -> ActionVocab:

@@ -14,13 +14,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import torch
 from omegaconf import OmegaConf
 
 from arma.data.codes import AgentType, MapType, SignalState
 from arma.data.scene import DT
 from arma.kinematics.config import VocabConfig
-from arma.kinematics.vocab import axis_bins
+from arma.kinematics.vocab import ActionVocab
 from arma.labels.meta_action import NUM_META_ACTIONS
 
 ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
@@ -31,12 +30,8 @@ LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False}
 
 
 def _default_bins(axis: str) -> tuple[float, ...]:
-    """Bin centres of one axis of the default token vocabulary (``tokens.vocab``), float32 values as ActionVocab
-    holds them."""
-    v = VocabConfig()
-    lo, hi = getattr(v, f"{axis}_range")
-    bins = axis_bins(lo, hi, getattr(v, f"n_{axis}"), getattr(v, f"{axis}_power"))
-    return tuple(bins.to(torch.float32).tolist())
+    """Bin centres of one axis of the default token vocabulary (``tokens.vocab``), as ActionVocab holds them."""
+    return tuple(getattr(ActionVocab.from_config(VocabConfig()), f"{axis}_bins").tolist())
 
 
 class ModelConfigError(ValueError):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from arma.kinematics.vocab import ActionVocab
 from arma.models.batch import STATE_HEADING, STATE_SPEED
 from arma.models.config import ModelConfig
 from arma.models.layers import mlp
@@ -12,6 +13,9 @@ from arma.models.layers import mlp
 AGENT_FEATURES = ("speed", "length", "width", "height", "acceleration", "yaw_rate", "has_previous")
 # Typical magnitude of each feature (m/s, m, m, m, m/s², rad/s, 1): the Fourier features see feature / scale.
 FEATURE_SCALES = (10.0, 5.0, 5.0, 5.0, 6.0, 1.6, 1.0)
+_ACCELERATION = AGENT_FEATURES.index("acceleration")  # the features the previous-token embedding reads
+_YAW_RATE = AGENT_FEATURES.index("yaw_rate")
+_HAS_PREVIOUS = AGENT_FEATURES.index("has_previous")
 VECTOR_FEATURES = 4  # a polyline segment: start (x, y), end (x, y) in the polyline's local frame
 
 
@@ -42,33 +46,24 @@ def fourier_features(features: Tensor, frequencies: int) -> Tensor:
     return torch.cat((features, angle.sin(), angle.cos()), dim=-1)
 
 
-def _mids(bins: tuple[float, ...]) -> Tensor:
-    """Boundaries between sorted bin centres [n] -> [n - 1]."""
-    centres = torch.tensor(bins, dtype=torch.float64)
-    return 0.5 * (centres[1:] + centres[:-1])
-
-
 class PreviousToken(nn.Module):
     """Embedding of the control token that led from the previous frame to the current one (``model.prev_token``).
 
-    The token is read off the agent features (the nearest grid point of the acceleration and yaw rate), so it
-    needs no input beyond the states and is exactly the token the states were rolled out with, wherever the
-    speed was not clamped at 0 within the step; frames without a previous frame get their own row.
+    The token is read off the agent features (the vocabulary's nearest grid point of the acceleration and yaw
+    rate), so it needs no input beyond the states and is exactly the token the states were rolled out with,
+    wherever the speed was not clamped at 0 within the step; frames without a previous frame get their own row.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.register_buffer("acc_mids", _mids(cfg.acc_bins), persistent=False)  # [n_acc - 1]
-        self.register_buffer("yaw_mids", _mids(cfg.yaw_bins), persistent=False)  # [n_yaw - 1]
-        self.n_yaw = len(cfg.yaw_bins)
+        self.vocab = ActionVocab(torch.tensor(cfg.acc_bins), torch.tensor(cfg.yaw_bins), persistent=False)
         self.none = cfg.d_a
         self.embed = nn.Embedding(cfg.d_a + 1, cfg.d_model)
 
     def tokens(self, features: Tensor) -> Tensor:
         """features [..., 7] (AGENT_FEATURES) -> [...] long, d_a where there is no previous frame."""
-        acc = torch.bucketize(features[..., 4].contiguous(), self.acc_mids.to(features.dtype))
-        yaw = torch.bucketize(features[..., 5].contiguous(), self.yaw_mids.to(features.dtype))
-        return torch.where(features[..., 6] > 0.5, acc * self.n_yaw + yaw, self.none)
+        token = self.vocab.encode(features[..., _ACCELERATION], features[..., _YAW_RATE])
+        return torch.where(features[..., _HAS_PREVIOUS] > 0.5, token, self.none)
 
     def forward(self, features: Tensor) -> Tensor:
         """features [..., 7] -> [..., D]."""
