@@ -72,6 +72,28 @@ def test_lane_change_event_without_maneuver_span():
     assert (row == M.LEFT_LANE_CHANGE).sum() == 9 and row[switch] == M.LEFT_LANE_CHANGE
 
 
+def test_lane_change_piece_cut_off_by_a_turn_is_dont_care():
+    scene = maneuver_scene()
+    i = AGENTS.index("right_turn")
+    passage = np.flatnonzero(scene.extras["sumo_conn_dir"][i])  # the junction lane of the right turn
+    before, after = slice(passage[0] - 12, passage[0]), slice(passage[-1] + 1, passage[-1] + 13)
+    scene.extras["sumo_lc_maneuver"][i, passage[0] - 12:passage[-1] + 13] = -1  # one span across the junction
+    scene.extras["sumo_lc_event"][i, passage[0] - 6] = -1  # SUMO's switch before it
+    gt = ground_truth_labels(scene)
+    assert (gt[i, before] == M.RIGHT_LANE_CHANGE).all() and (gt[i, passage] == M.TURN_RIGHT).all()
+    assert (gt[i, after] == M.IGNORE).all()  # the stub past the junction holds no switch
+    kept = ground_truth_labels(scene, {"validation": {"gt_ignore_lc_pieces": False}})
+    assert (kept[i, after] == M.RIGHT_LANE_CHANGE).all()
+
+
+def test_straight_passage_inside_a_lane_change_stays_lane_change():
+    scene = maneuver_scene()
+    i = AGENTS.index("left_lc")
+    scene.extras["sumo_conn_dir"][i, LC_FRAMES[0] + 5:LC_FRAMES[0] + 15] = CONN_DIR["J_S0"]  # a straight junction
+    gt = ground_truth_labels(scene)
+    assert (gt[i, LC_FRAMES[0]:LC_FRAMES[1] + 1] == M.LEFT_LANE_CHANGE).all()
+
+
 def test_compare_on_the_maneuver_scene():
     rep = compare([maneuver_scene()])
     for name in ("left_lane_change", "right_lane_change", "turn_left", "turn_right", "left_u_turn", "stationary"):

@@ -102,6 +102,9 @@ validation:
   gt_min_boundary_frames: 10
   # Turn / U-turn events the agent does not finish (moving on) inside its track are "don't care".
   gt_ignore_unfinished_turns: true
+  # Pieces of a SUMO lane-change span that hold no lane switch (a turn passage or a "don't care" frame cut them off the part that does:
+  # the lateral drift on through a junction) are "don't care", not lane changes of their own.
+  gt_ignore_lc_pieces: true
   # A predicted event matches a GT event of its class when they share >= min_overlap frames.
   min_overlap_frames: 1
   # Stationary frames inside a run of one maneuver class do not split the event.

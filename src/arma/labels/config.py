@@ -53,6 +53,7 @@ class ValidationConfig:
     gt_lc_event_half_frames: int = 15
     gt_min_boundary_frames: int = 10
     gt_ignore_unfinished_turns: bool = True
+    gt_ignore_lc_pieces: bool = True
     min_overlap_frames: int = 1
     bridge_stationary: bool = True
 

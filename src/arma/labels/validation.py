@@ -12,7 +12,11 @@ only the junction-lane part of a turn. Maneuver and stationary events shorter th
 judge) become IGNORE, like unclear turns: "don't care" frames. With
 ``gt_ignore_unfinished_turns``, so do turn / U-turn events the agent does not finish inside its
 track (it waits in the junction until the window ends, or the window ends on the junction
-lane): the labeler only sees the window, and what it shows there is no turn yet.
+lane): the labeler only sees the window, and what it shows there is no turn yet. With
+``gt_ignore_lc_pieces``, the pieces of a lane-change span that a turn passage or a "don't care" frame cut off
+the part holding SUMO's switch are "don't care" too (one maneuver is one GT event, not a lane change plus a
+stub on the far side of a junction). A passage judged straight is keep lane under a lane change, like any
+keep-lane frame (the priority above).
 
 Event matching: an event is a maximal run of one class of one agent; with ``bridge_stationary``
 STATIONARY frames inside a run of one maneuver class do not end it (a left turn with a stop for
@@ -69,7 +73,6 @@ def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | Non
     if val.gt_partial_turn == "angle":
         turn_class, unclear = _turns_by_angle(scene, conn, judged, val)
         gt = np.where(turn_class != MetaAction.KEEP_LANE, turn_class, gt).astype(np.int8)
-        gt[(conn != 0) & (turn_class == MetaAction.KEEP_LANE) & ~unclear] = MetaAction.KEEP_LANE
     else:
         if val.gt_partial_turn == "turn":
             gt[conn == CONN_PARTIAL_LEFT] = MetaAction.TURN_LEFT
@@ -82,6 +85,8 @@ def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | Non
     gt[speed < val.gt_stationary_speed] = MetaAction.STATIONARY
     gt[unclear] = MetaAction.IGNORE
     gt[~judged] = MetaAction.IGNORE
+    if val.gt_ignore_lc_pieces:
+        gt[_lane_change_pieces_without_switch(gt, scene.extras.get("sumo_lc_event"))] = MetaAction.IGNORE
     gt[_truncated_maneuvers(gt, judged, val.gt_min_boundary_frames)] = MetaAction.IGNORE
     if val.gt_ignore_unfinished_turns:
         gt[_unfinished_turns(gt)] = MetaAction.IGNORE
@@ -154,6 +159,21 @@ def _unfinished_turns(gt: np.ndarray) -> np.ndarray:
         runs = find_runs(mask)
         open_end = runs.value & ~moving_after[runs.agent, runs.end]
         out |= np.repeat(open_end, runs.length).reshape(n, t) & (gt == code)
+    return out
+
+
+def _lane_change_pieces_without_switch(gt: np.ndarray, event: np.ndarray | None) -> np.ndarray:
+    """Frames of lane-change runs of ``gt`` [N, T] holding no SUMO lane switch of their side (``event`` [N, T]):
+    the pieces a turn passage or a "don't care" frame cut off the part of SUMO's maneuver span that holds the switch
+    (the lateral drift on through a junction). Stops inside a run do not cut it. Bool [N, T]."""
+    out = np.zeros(gt.shape, bool)
+    if event is None:
+        return out
+    for code, side in ((MetaAction.LEFT_LANE_CHANGE, 1), (MetaAction.RIGHT_LANE_CHANGE, -1)):
+        runs = find_runs(bridge(gt == code, gt == MetaAction.STATIONARY))
+        switches = _cumsum_frames(event == side)  # [N, T+1]
+        empty = runs.value & (switches[runs.agent, runs.end] == switches[runs.agent, runs.start])
+        out |= np.repeat(empty, runs.length).reshape(gt.shape) & (gt == code)
     return out
 
 
