@@ -11,8 +11,10 @@ from omegaconf import OmegaConf
 
 from arma.data.scene import IdLists
 from arma.labels import LabelConfig, MetaAction, label_config, label_meta_actions, long_interval_labels
+from arma.labels.features import Kinematics
 from arma.labels.labeler import judged_frames
-from arma.labels.lane_matching import build_lane_index, match_lanes
+from arma.labels.lane_changes import lane_change_over_turn
+from arma.labels.lane_matching import LaneMatch, build_lane_index, match_lanes
 from arma.labels.runs import find_runs, suppress_short_runs
 from arma.labels.synthetic import AGENTS, LC_FRAMES, STOP_FRAMES, along, arc, line, maneuver_scene, track_scene
 
@@ -250,6 +252,42 @@ def test_uturn_cut_by_the_window(cut):
     kept = "east" if cut == "end" else "west"  # no lane of opposite direction where it would land: a left turn
     scene = track_scene({kept: lanes[kept]}, xy)
     assert maneuvers(label_meta_actions(scene)[0]) == [M.TURN_LEFT], cut
+
+
+def _lane_change_into_turn(turned_deg: float, turn_code: int = M.TURN_LEFT):
+    """One agent: a left lane change on frames 10..30 whose last 10 frames lie inside a turn stretch (20..50),
+    bound to a straight lane until frame 30, then to a junction lane that turns ``turned_deg`` by frame 50."""
+    t = 60
+    lane_change = np.full((1, t), M.KEEP_LANE, np.int8)
+    lane_change[0, 10:30] = M.LEFT_LANE_CHANGE
+    turn = np.full((1, t), M.KEEP_LANE, np.int8)
+    turn[0, 20:50] = turn_code
+    turned = np.radians(turned_deg) * np.clip((np.arange(t) - 30) / 20.0, 0.0, 1.0)  # [T]
+    match = LaneMatch(lane=np.where(np.arange(t) < 30, 0, 1)[None], offset=np.zeros((1, t)),
+                      lane_heading=turned[None])
+    zeros = np.zeros((1, t))
+    kin = Kinematics(velocity=np.zeros((1, t, 2)), curvature=zeros, moving=np.ones((1, t), bool),
+                     heading=turned[None] + np.radians(5.0) * (np.arange(t)[None] >= 20), mean_speed=zeros + 8.0,
+                     mean_step=zeros + 0.8, path=zeros, xy=np.zeros((1, t, 2)), speed=zeros + 8.0)
+    return lane_change, turn, match, kin
+
+
+def test_lane_change_keeps_its_frames_at_the_start_of_a_turn():
+    cfg = LabelConfig()
+    over = lane_change_over_turn(*_lane_change_into_turn(90.0), cfg)[0]
+    assert np.flatnonzero(over).tolist() == list(range(20, 30))  # the lane change's frames on the straight lane
+    assert not lane_change_over_turn(*_lane_change_into_turn(30.0), cfg).any()  # the rest would be no turn
+    assert not lane_change_over_turn(*_lane_change_into_turn(170.0, M.LEFT_U_TURN), cfg).any()
+
+
+def test_brief_stop_is_a_stationary_event():
+    """A car that halts for two frames at a stop line (the window mean stays above eps_v) stands for 0.5 s."""
+    speed = np.minimum(np.abs(np.arange(91) - 45.5) * 0.4 - 0.2, 8.0).clip(0.0)  # 0 on frames 45, 46
+    xy = np.stack([np.cumsum(speed) * 0.1, np.zeros(91)], axis=1)
+    scene = track_scene(parallel_lanes(3.5), xy, heading=np.zeros(91))
+    stops = [(s, e) for c, s, e in events(label_meta_actions(scene)[0]) if c == M.STATIONARY]
+    assert len(stops) == 1 and stops[0][1] - stops[0][0] == LabelConfig().min_duration_frames
+    assert stops[0][0] <= 45 and stops[0][1] >= 47
 
 
 def test_creeping_is_not_stationary():

@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from arma.data.scene import HEADING, VX, VY, X, Y
-from arma.labels.runs import find_runs, run_bounds
+from arma.labels.runs import find_runs, paint, run_bounds
 
 CURVATURE_SOURCES = ("heading", "position")
 
@@ -131,10 +131,12 @@ def kinematics(state: np.ndarray, valid: np.ndarray, dt: float, half: int, trust
 
 
 def stationary_mask(kin: Kinematics, valid: np.ndarray, eps_v: float, eps_s: float, min_frames: int) -> np.ndarray:
-    """Paper's stationary rule, mean speed < eps_v or mean step < eps_s over W_t, or a stop held for at least
-    ``min_frames`` frames (logged speed < eps_v on each: a short stop amid creeping traffic, whose window mean the
-    moving frames around it lift above eps_v). Bool [N, T]."""
+    """Paper's stationary rule, mean speed < eps_v or mean step < eps_s over W_t, or a stop: logged speed < eps_v,
+    widened around its frames to ``min_frames`` when it is shorter (a car that halts for 0.1-0.4 s at a stop sign,
+    or amid creeping traffic, whose window mean the moving frames around it lift above eps_v). Bool [N, T]."""
     slow = valid & (kin.speed < eps_v)
     runs = find_runs(slow)
-    held = np.repeat(runs.value & (runs.length >= min_frames), runs.length).reshape(slow.shape)
+    agent, start, end = runs.agent[runs.value], runs.start[runs.value], runs.end[runs.value]
+    pad = np.maximum(min_frames - (end - start), 0)
+    held = paint(slow.shape, agent, start - pad // 2, end + pad - pad // 2)
     return valid & ((kin.mean_speed < eps_v) | (kin.mean_step < eps_s) | held)

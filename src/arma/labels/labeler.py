@@ -4,7 +4,10 @@ Priority where criteria overlap (highest first):
 IGNORE (invalid frame or not a vehicle) > STATIONARY > U-turn > turn > lane change > keep lane.
 Stationary wins because a stopped agent performs no maneuver; a U-turn is a turn with a larger
 heading change; a turn beats a lane change because a lane binding switch inside a curve is more
-often a junction-lane artefact than a maneuver. Runs shorter than ``min_duration_frames`` then
+often a junction-lane artefact than a maneuver, except on the first / last frames of a turn's curved stretch
+where a lane change runs on lanes parallel to its own ends and the rest of the stretch still turns
+(:func:`arma.labels.lane_changes.lane_change_over_turn`: the curvature of a lane change just before or after a
+turn merges into the turn's stretch). Runs shorter than ``min_duration_frames`` then
 merge into a neighbouring run (IGNORE runs are never changed nor copied).
 
 Signs follow the standard math convention (counter-clockwise = left = positive curvature and
@@ -29,7 +32,7 @@ from arma.data.codes import AgentType
 from arma.data.scene import Scene
 from arma.labels.config import LabelConfig, label_config
 from arma.labels.features import kinematics, stationary_mask
-from arma.labels.lane_changes import lane_change_labels
+from arma.labels.lane_changes import lane_change_labels, lane_change_over_turn
 from arma.labels.lane_matching import build_lane_index, match_lanes
 from arma.labels.meta_action import MetaAction
 from arma.labels.runs import suppress_short_runs
@@ -48,7 +51,8 @@ def frame_dt(scene: Scene) -> float:
 
 # Bump when the labelling rules change (not only their thresholds): preprocessing caches hash it, so caches built
 # with an older labeler are not reused. 2: turns by the curved stretch, cut U-turns, lane changes without a switch.
-LABELER_VERSION = 2
+# 3: a lane change keeps its frames at a turn's ends; a stop of any length is a stationary event.
+LABELER_VERSION = 3
 BAD_INPUT_KEYS = ("scenes_without_lanes", "vehicles_without_lane", "vehicle_frames_without_lane")
 
 
@@ -93,7 +97,7 @@ def label_scene(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | None = None
     lane_change = lane_change_labels(match, index, kin, valid, dt, cfg)
     sub = np.where(lane_change != MetaAction.KEEP_LANE, lane_change, sub)
     turn = turn_labels(kin, valid, match, index, cfg)
-    sub = np.where(turn != MetaAction.KEEP_LANE, turn, sub)
+    sub = np.where((turn != MetaAction.KEEP_LANE) & ~lane_change_over_turn(lane_change, turn, match, kin, cfg), turn, sub)
     stationary = stationary_mask(kin, valid, cfg.eps_v, cfg.eps_s, cfg.min_duration_frames)
     sub = np.where(stationary, np.int8(MetaAction.STATIONARY), sub)
     sub = np.where(valid, sub, np.int8(MetaAction.IGNORE)).astype(np.int8)

@@ -101,3 +101,39 @@ def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, vali
         keep = np.isfinite(gap) & (cut | at_boundary)
         out[paint(lane.shape, r_ag[keep], r_start[keep], r_end[keep])] = code
     return out
+
+
+
+def lane_change_over_turn(lane_change: np.ndarray, turn: np.ndarray, match: LaneMatch, kin: Kinematics,
+                          cfg: LabelConfig) -> np.ndarray:
+    """Frames where a lane change outranks a turn (``lane_change``, ``turn`` int8 [N, T] from
+    :func:`lane_change_labels` and :func:`arma.labels.turns.turn_labels`). The curvature of a lane change just
+    before or after a turn merges into the turn's stretch; the turn is where the lane direction changes. So a
+    lane-change run takes the first or last frames of a turn (not a U-turn) stretch where it is bound to a lane
+    within ``lc_max_lane_angle_deg`` of the lanes at both its ends, when the rest of the stretch still turns the
+    vehicle by >= ``theta_min_deg``; else the turn keeps them all. Bool [N, T]."""
+    is_lc = (lane_change == MetaAction.LEFT_LANE_CHANGE) | (lane_change == MetaAction.RIGHT_LANE_CHANGE)
+    in_turn = (turn == MetaAction.TURN_LEFT) | (turn == MetaAction.TURN_RIGHT)
+    out = np.zeros(turn.shape, bool)
+    if not (is_lc & in_turn).any():
+        return out
+    start, end = run_bounds(np.where(is_lc, lane_change, 0))  # [N, T], the lane-change run of each frame
+    rows = np.arange(turn.shape[0])[:, None]
+    heading, bound = match.lane_heading, match.lane >= 0
+    limit = np.radians(cfg.lc_max_lane_angle_deg)
+    parallel = (np.abs(wrap_angle(heading - heading[rows, start])) <= limit) & \
+        (np.abs(wrap_angle(heading - heading[rows, end - 1])) <= limit)
+    take = is_lc & in_turn & bound & bound[rows, start] & bound[rows, end - 1] & parallel  # [N, T]
+    runs = find_runs(np.where(in_turn, turn, 0))
+    for a, s, e, v in zip(runs.agent.tolist(), runs.start.tolist(), runs.end.tolist(), runs.value.tolist()):
+        if v == 0 or not take[a, s:e].any():
+            continue
+        row = take[a, s:e]
+        head = int(np.argmin(row)) if not row.all() else e - s  # leading frames the lane change takes
+        tail = int(np.argmin(row[::-1])) if not row.all() else e - s
+        first, last = s + head, e - 1 - tail
+        side = 1 if v == MetaAction.TURN_LEFT else -1
+        if first <= last and side * (kin.heading[a, last] - kin.heading[a, first]) >= np.radians(cfg.theta_min_deg):
+            out[a, s:first] = True
+            out[a, last + 1:e] = True
+    return out
