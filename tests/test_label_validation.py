@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,3 +147,19 @@ def test_generated_network_kind_is_scored(tmp_path, capsys):
     assert rep["scenes"] == stats[0]["scenes"] and rep["frame_accuracy"] > 0.8
     assert rep["bad_input"]["scenes_without_lanes"] == 0
     assert "== " in capsys.readouterr().out
+
+
+def test_tables_script_writes_the_readme_tables(tmp_path, capsys):
+    import runpy
+
+    writer = ShardWriter(shard_dir(tmp_path / "val", 0))
+    writer.write(maneuver_scene())
+    writer.commit({})
+    report = tmp_path / "report.json"
+    main([str(tmp_path / "val"), "--out", str(report)])
+    capsys.readouterr()
+    tables = runpy.run_path(str(Path(__file__).resolve().parents[1] / "scripts" / "label_validation_tables.py"))
+    tables["main"]([str(report), "--before", str(report)])
+    printed = capsys.readouterr().out
+    assert "**default** (1 scenes; frame accuracy" in printed
+    assert "| left lane change | 1 | 1.000 | 1.000 | 1.000 | 1.000 |" in printed

@@ -103,7 +103,6 @@ def lane_change_labels(match: LaneMatch, index: LaneIndex, kin: Kinematics, vali
     return out
 
 
-
 def lane_change_over_turn(lane_change: np.ndarray, turn: np.ndarray, match: LaneMatch, kin: Kinematics,
                           cfg: LabelConfig) -> np.ndarray:
     """Frames where a lane change outranks a turn (``lane_change``, ``turn`` int8 [N, T] from
@@ -125,7 +124,8 @@ def lane_change_over_turn(lane_change: np.ndarray, turn: np.ndarray, match: Lane
         (np.abs(wrap_angle(heading - heading[rows, end - 1])) <= limit)
     take = is_lc & in_turn & bound & bound[rows, start] & bound[rows, end - 1] & parallel  # [N, T]
     runs = find_runs(np.where(in_turn, turn, 0))
-    for a, s, e, v in zip(runs.agent.tolist(), runs.start.tolist(), runs.end.tolist(), runs.value.tolist()):
+    for a, s, e, v in zip(runs.agent.tolist(), runs.start.tolist(), runs.end.tolist(), runs.value.tolist(),
+                          strict=True):
         if v == 0 or not take[a, s:e].any():
             continue
         row = take[a, s:e]
