@@ -122,12 +122,18 @@ def test_missing_extras_is_a_clear_error():
         ground_truth_labels(scene)
 
 
-def test_cli(tmp_path, capsys):
-    writer = ShardWriter(shard_dir(tmp_path / "val", 0))
+def scored_split(root: Path) -> Path:
+    """A one-scene split of the maneuver scene under ``root`` scored by the CLI; the report's path."""
+    writer = ShardWriter(shard_dir(root / "val", 0))
     writer.write(maneuver_scene())
     writer.commit({})
-    out = tmp_path / "report.json"
-    main([str(tmp_path / "val"), "--out", str(out)])
+    out = root / "report.json"
+    main([str(root / "val"), "--out", str(out)])
+    return out
+
+
+def test_cli(tmp_path, capsys):
+    out = scored_split(tmp_path)
     printed = capsys.readouterr().out
     assert "confusion" in printed and "left_lane_change" in printed
     assert json.loads(out.read_text())[str(tmp_path / "val")]["events"]["left_u_turn"]["recall"] == 1.0
@@ -152,11 +158,7 @@ def test_generated_network_kind_is_scored(tmp_path, capsys):
 def test_tables_script_writes_the_readme_tables(tmp_path, capsys):
     import runpy
 
-    writer = ShardWriter(shard_dir(tmp_path / "val", 0))
-    writer.write(maneuver_scene())
-    writer.commit({})
-    report = tmp_path / "report.json"
-    main([str(tmp_path / "val"), "--out", str(report)])
+    report = scored_split(tmp_path)
     capsys.readouterr()
     tables = runpy.run_path(str(Path(__file__).resolve().parents[1] / "scripts" / "label_validation_tables.py"))
     tables["main"]([str(report), "--before", str(report)])
