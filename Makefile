@@ -54,7 +54,7 @@ bench: $(STAMP)
 	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks prepare.py
+	$(BIN)/ruff check src tests benchmarks scripts prepare.py
 
 clean-venv:
 	rm -rf $(VENV)
