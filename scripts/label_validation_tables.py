@@ -85,8 +85,8 @@ def table(name: str, after: dict[str, Any], before: dict[str, Any] | None) -> st
             continue
 
         def pr(ev: dict[str, Any]) -> str:
-            p = _fmt(ev["precision"]) if ev["gt_events"] or ev["pred_events"] else "–"
-            if not ev["gt_events"] and ev["pred_events"]:
+            p = _fmt(ev["precision"])
+            if not ev["gt_events"] and ev["pred_events"]:  # a class without GT events: how many were predicted
                 p = f"{_fmt(ev['precision'], None)} ({ev['pred_events']} predicted)"
             return f"{p} | {_fmt(ev['recall'])}"
 

@@ -123,17 +123,15 @@ def lane_change_over_turn(lane_change: np.ndarray, turn: np.ndarray, match: Lane
     parallel = (np.abs(wrap_angle(heading - heading[rows, start])) <= limit) & \
         (np.abs(wrap_angle(heading - heading[rows, end - 1])) <= limit)
     take = is_lc & in_turn & bound & bound[rows, start] & bound[rows, end - 1] & parallel  # [N, T]
+    take_start, take_end = run_bounds(take)
     runs = find_runs(np.where(in_turn, turn, 0))
-    for a, s, e, v in zip(runs.agent.tolist(), runs.start.tolist(), runs.end.tolist(), runs.value.tolist(),
-                          strict=True):
-        if v == 0 or not take[a, s:e].any():
-            continue
-        row = take[a, s:e]
-        head = int(np.argmin(row)) if not row.all() else e - s  # leading frames the lane change takes
-        tail = int(np.argmin(row[::-1])) if not row.all() else e - s
-        first, last = s + head, e - 1 - tail
-        side = 1 if v == MetaAction.TURN_LEFT else -1
-        if first <= last and side * (kin.heading[a, last] - kin.heading[a, first]) >= np.radians(cfg.theta_min_deg):
-            out[a, s:first] = True
-            out[a, last + 1:e] = True
+    turns = runs.value != 0
+    agent, s, e = runs.agent[turns], runs.start[turns], runs.end[turns]  # [R], the turn stretches
+    side = np.where(runs.value[turns] == MetaAction.TURN_LEFT, 1, -1)
+    first = np.where(take[agent, s], np.minimum(take_end[agent, s], e), s)  # after the frames taken at the start
+    last = np.where(take[agent, e - 1], np.maximum(take_start[agent, e - 1], s), e) - 1  # before those at the end
+    turned = side * (kin.heading[agent, np.maximum(last, s)] - kin.heading[agent, np.minimum(first, e - 1)])
+    keep = (first <= last) & (turned >= np.radians(cfg.theta_min_deg))  # the rest of the stretch still turns
+    out[paint(out.shape, agent[keep], s[keep], first[keep])] = True
+    out[paint(out.shape, agent[keep], last[keep] + 1, e[keep])] = True
     return out
