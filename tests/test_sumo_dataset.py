@@ -614,3 +614,21 @@ def test_shards_of_another_config_are_regenerated(sumo_tiny_root: Path, tmp_path
     summary = json.loads((root / "sumo_tiny" / "val" / "summary.json").read_text())
     assert summary["skipped_shards"] == 0
     assert summary["scenes"] < len(scene_files(sumo_tiny_root / "sumo_tiny" / "val"))
+
+
+def test_fewer_simulations_per_network_are_the_first_shards_of_the_full_split(tmp_path: Path) -> None:
+    from helpers import ROOT
+
+    data = OmegaConf.load(ROOT / "conf" / "data" / "sumo.yaml")
+
+    def jobs(sims: int) -> list[ShardJob]:
+        cfg = OmegaConf.create({"data": data, "seed": 0, "overwrite": False})
+        cfg.data.splits.train.sims_per_network = sims
+        assert sumo_prepare.planned_shards(cfg, "train") == data.splits.train.networks * sims
+        return sumo_prepare.shard_jobs(cfg, "train", tmp_path)
+
+    one, two = jobs(1), jobs(2)
+    assert len(two) == 2 * len(one) == 2 * data.splits.train.networks
+    assert one == two[:len(one)]  # same index, network, simulation seed and shard config
+    assert [j.network for j in two[len(one):]] == [j.network for j in one]  # the second simulation of each
+    assert {j.sim_seed for j in one}.isdisjoint(j.sim_seed for j in two[len(one):])

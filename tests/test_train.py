@@ -280,3 +280,41 @@ def test_limited_splits_spread_evenly(sumo_tiny_root: Path) -> None:
     cache = next((sumo_tiny_root / "sumo_tiny" / "val").glob("cache-*"))
     full, limited = CacheDataset(cache), CacheDataset(cache, limit=4)
     assert limited.files == [full.files[i] for i in (0, 2, 5, 7)]
+
+
+def test_training_reads_the_shards_the_data_config_plans(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    import numpy as np
+
+    from arma.data.split import ShardWriter
+    from arma.training.datamodule import ArmaDataModule
+    from arma.training.dataset import CacheDataset
+
+    cache = tmp_path / "cache"
+    for shard in range(3):
+        writer = ShardWriter(cache / f"shard-{shard:05d}")
+        for i in range(2):
+            writer.write_arrays(f"s{shard}-{i}", {"agent_type": np.zeros(3 + shard, dtype=np.int64)})
+        writer.commit({"samples": 2})
+    assert {f.parent.name for f in CacheDataset(cache, shards=2).files} == {"shard-00000", "shard-00001"}
+    assert len(CacheDataset(cache).files) == 6
+    lengths = {}
+    with caplog.at_level(logging.WARNING, logger="arma.training.datamodule"):
+        for planned in (2, 4):
+            module = ArmaDataModule({"train": cache}, batch_size=2, num_workers=0, seed=0, shards={"train": planned})
+            module.setup("fit")
+            lengths[planned] = len(module.datasets["train"])
+    assert lengths == {2: 4, 4: 6}
+    assert caplog.text.count("of the") == 1 and "3 of the 4 shards that data.splits.train plans" in caplog.text
+
+
+def test_a_run_reads_the_test_split_only_when_it_tests() -> None:
+    from arma.training.datamodule import used_splits
+
+    cfg = OmegaConf.create({"data": {"splits": {"train": {}, "val": {}, "test": {}}}, "test": False})
+    assert used_splits(cfg) == ["train", "val"]
+    cfg.test = True
+    assert used_splits(cfg) == ["train", "val", "test"]
+    del cfg.data.splits["test"]
+    assert used_splits(cfg) == ["train", "val"]

@@ -25,6 +25,13 @@ def source_module(cfg: DictConfig) -> Any:
     return importlib.import_module(SOURCES[name])
 
 
+def planned_shards(cfg: DictConfig, split: str) -> int | None:
+    """Shards of ``split`` the data config plans (a prefix of the prepared ones), or None where the source's
+    shards are whatever files it finds (WOMD)."""
+    count = getattr(source_module(cfg), "planned_shards", None)
+    return None if count is None else count(cfg, split)
+
+
 def dataset_dir(cfg: DictConfig) -> Path:
     return Path(cfg.paths.data_dir) / cfg.data.name
 

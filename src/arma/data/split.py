@@ -61,9 +61,12 @@ class ShardWriter:
         write_json_atomic(self.path / SUCCESS, {"scenes": self.files, "stats": stats})
 
 
-def done_shards(split_dir: str | os.PathLike) -> list[Path]:
-    """Completed shard folders of a split, in order."""
-    return sorted(p for p in Path(split_dir).glob("shard-*") if shard_done(p))
+def done_shards(split_dir: str | os.PathLike, count: int | None = None) -> list[Path]:
+    """Completed shard folders of a split, in order; with ``count``, only those of shards ``0 .. count - 1``."""
+    shards = sorted(p for p in Path(split_dir).glob("shard-*") if shard_done(p))
+    if count is None:
+        return shards
+    return [p for p in shards if p.name[len("shard-"):].isdigit() and int(p.name[len("shard-"):]) < count]
 
 
 def scene_files(split_dir: str | os.PathLike) -> list[Path]:
@@ -71,12 +74,13 @@ def scene_files(split_dir: str | os.PathLike) -> list[Path]:
     return shard_members(split_dir)
 
 
-def shard_members(split_dir: str | os.PathLike) -> list[Path]:
-    """Every member file of the completed shards under ``split_dir``, in a fixed order."""
+def shard_members(split_dir: str | os.PathLike, shards: int | None = None) -> list[Path]:
+    """Every member file of the completed shards under ``split_dir`` (of the first ``shards`` shards when
+    given), in a fixed order."""
     split_dir = Path(split_dir)
     if not split_dir.is_dir():
         raise FileNotFoundError(f"{split_dir}: no such split folder (run `python prepare.py` first)")
-    shards = done_shards(split_dir)
+    shards = done_shards(split_dir, shards)
     if not shards:
         raise FileNotFoundError(f"{split_dir}: no completed shard (no shard-*/{SUCCESS}); "
                                 "run `python prepare.py` to (re)generate it")

@@ -129,9 +129,9 @@ def _run_cache_job(job: _CacheJob) -> dict[str, Any]:
     return stats
 
 
-def sample_files(cache: str | Path) -> list[Path]:
-    """Sample files of a cache folder, in a fixed order."""
-    return shard_members(cache)
+def sample_files(cache: str | Path, shards: int | None = None) -> list[Path]:
+    """Sample files of a cache folder (of its first ``shards`` shards when given), in a fixed order."""
+    return shard_members(cache, shards)
 
 
 def load_sample(path: str | Path) -> dict[str, np.ndarray]:

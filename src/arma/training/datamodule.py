@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import lightning as L
@@ -9,24 +10,37 @@ import torch
 from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
+from arma.data.prepare import planned_shards
 from arma.preprocess.cache import prepared_cache
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset
 from arma.training.sampler import Bucketing, EpochShuffleSampler
 
 SPLITS = ("train", "val", "test")
+log = logging.getLogger(__name__)
+
+
+def used_splits(cfg: DictConfig) -> list[str]:
+    """The splits a training run reads: train and val, and test only when it tests (``test=true``)."""
+    return [s for s in SPLITS if s in cfg.data.splits and (s != "test" or bool(cfg.get("test", False)))]
 
 
 def split_caches(cfg: DictConfig) -> dict[str, Path]:
-    """Cache folder of each split for this config; a missing one fails with the command that builds it."""
-    return {split: prepared_cache(cfg, split) for split in SPLITS if split in cfg.data.splits}
+    """Cache folder of each split the run reads; a missing one fails with the command that builds it."""
+    return {split: prepared_cache(cfg, split) for split in used_splits(cfg)}
+
+
+def split_shards(cfg: DictConfig) -> dict[str, int | None]:
+    """Shards of each split the run reads as the data config plans them (None: every prepared one)."""
+    return {split: planned_shards(cfg, split) for split in used_splits(cfg)}
 
 
 class ArmaDataModule(L.LightningDataModule):
     """Padded batches of cached samples; shuffling is seeded, so CPU runs repeat exactly."""
 
     def __init__(self, caches: dict[str, Path], batch_size: int, num_workers: int, seed: int,
-                 limit_scenes: dict[str, int | None] | None = None, bucket_batches: int = 0):
+                 limit_scenes: dict[str, int | None] | None = None, bucket_batches: int = 0,
+                 shards: dict[str, int | None] | None = None):
         super().__init__()
         if isinstance(bucket_batches, bool) or not isinstance(bucket_batches, int) or bucket_batches < 0:
             raise ValueError(f"loader.bucket_batches={bucket_batches!r}: must be an integer >= 0 (0 = off)")
@@ -36,13 +50,19 @@ class ArmaDataModule(L.LightningDataModule):
         self.num_workers = num_workers
         self.seed = seed
         self.limit_scenes = limit_scenes or {}
+        self.shards = shards or {}
         self.datasets: dict[str, CacheDataset] = {}
         self._resume: dict[str, int] = {}  # {"epoch", "batches"} of a mid-epoch checkpoint being resumed
 
     def setup(self, stage: str | None = None) -> None:
         for split, path in self.caches.items():
             if split not in self.datasets:
-                self.datasets[split] = CacheDataset(path, self.limit_scenes.get(split))
+                planned = self.shards.get(split)
+                self.datasets[split] = data = CacheDataset(path, self.limit_scenes.get(split), planned)
+                if planned is not None and data.num_shards < planned:
+                    log.warning("%s: %d of the %d shards that data.splits.%s plans are prepared; training reads "
+                                "those (run `python prepare.py` with the same data overrides to complete it)",
+                                path, data.num_shards, planned, split)
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         if split not in self.datasets:

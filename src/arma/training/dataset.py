@@ -19,11 +19,13 @@ def spread(count: int, limit: int | None) -> list[int]:
 
 
 class CacheDataset(Dataset):
-    """Samples of one split's cache, in the cache's fixed order; ``limit`` keeps that many, spread evenly."""
+    """Samples of one split's cache, in the cache's fixed order; ``shards`` keeps the first that many shards
+    (the split the data config plans), ``limit`` then keeps that many samples, spread evenly."""
 
-    def __init__(self, cache: str | Path, limit: int | None = None):
+    def __init__(self, cache: str | Path, limit: int | None = None, shards: int | None = None):
         self.cache = Path(cache)
-        files = sample_files(self.cache)
+        files = sample_files(self.cache, shards)
+        self.num_shards = len({f.parent for f in files})  # shards present (a planned one may be missing)
         self.files = [files[i] for i in spread(len(files), limit)]
         if not self.files:
             raise FileNotFoundError(f"{self.cache}: cache has no samples")

@@ -17,7 +17,7 @@ from arma.labels.meta_action import NUM_META_ACTIONS
 from arma.models.config import model_config
 from arma.models.fast import checked_precision, configure_speed
 from arma.training.callbacks import read_metrics
-from arma.training.datamodule import ArmaDataModule, split_caches
+from arma.training.datamodule import ArmaDataModule, split_caches, split_shards
 from arma.training.foundation_runs import resolve_foundation
 from arma.training.stages.base import StageBase
 
@@ -45,7 +45,7 @@ def resolved_model_config(cfg: DictConfig) -> dict[str, Any]:
 def build_datamodule(cfg: DictConfig) -> ArmaDataModule:
     loader = cfg.loader
     return ArmaDataModule(split_caches(cfg), int(loader.batch_size), int(loader.num_workers), int(cfg.seed),
-                          dict(loader.limit_scenes), loader.get("bucket_batches", 0))
+                          dict(loader.limit_scenes), loader.get("bucket_batches", 0), split_shards(cfg))
 
 
 def build_stage(cfg: DictConfig, model_cfg: dict[str, Any]) -> StageBase:

@@ -139,16 +139,25 @@ def plan_networks(cfg: DictConfig) -> dict[str, list[NetworkSpec]]:
 
 
 def shard_jobs(cfg: DictConfig, split: str, out_dir: Path) -> list[ShardJob]:
+    """One job per (simulation, network) of ``split``, the first simulation of every network first: a split
+    prepared with fewer ``sims_per_network`` is the first shards of the full one, which can extend it."""
     spec = cfg.data.splits[split]
     shard_cfg = {k: v for k, v in OmegaConf.to_container(cfg.data, resolve=True).items()
                  if k not in ("splits", "name")}  # what a shard's content depends on
     cfg_yaml = OmegaConf.to_yaml(OmegaConf.create(shard_cfg))
+    nets = plan_networks(cfg)[split]
     jobs = []
-    for net in plan_networks(cfg)[split]:
-        for rep in range(spec.sims_per_network):
+    for rep in range(spec.sims_per_network):  # simulation-major: k sims per network are a prefix of k + 1
+        for net in nets:
             jobs.append(ShardJob(split, len(jobs), str(out_dir), net, net.seed + 1000 * (rep + 1), cfg_yaml,
                                  bool(cfg.overwrite)))
     return jobs
+
+
+def planned_shards(cfg: DictConfig, split: str) -> int:
+    """Shards of ``split`` in the data config's plan: one per (simulation, network)."""
+    spec = cfg.data.splits[split]
+    return int(spec.networks) * int(spec.sims_per_network)
 
 
 def prepare_split(cfg: DictConfig, split: str, out_dir: Path) -> dict[str, Any]:
