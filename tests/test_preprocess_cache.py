@@ -208,3 +208,20 @@ def test_previous_token_input_is_the_token_the_states_were_built_from(sumo_tiny_
         assert torch.equal(read[:, 1:][step], tokens[:, :-1][step])
         compared += int(step.sum())
     assert compared > 5_000
+
+
+def test_a_regenerated_scene_shard_gets_a_new_cache(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """Scenes rewritten under another data config (same cache key) are cached again, not served from the old cache."""
+    import shutil
+
+    root = tmp_path / "data"
+    shutil.copytree(sumo_tiny_root / "sumo_tiny", root / "sumo_tiny")
+    val = root / "sumo_tiny" / "val"
+    before = len(sample_files(_cache(val)))
+    run_script("prepare.py", "data=sumo_tiny", f"paths.data_dir={root}", "data.window.egos_per_window=1",
+               "~data.splits.train", "~data.splits.test", f"hydra.run.dir={tmp_path}/hydra")
+    scenes = [s.scenario_id for s in iter_scenes(val)]
+    samples = [str(np.load(p)["scenario_id"]) for p in sample_files(_cache(val))]
+    assert samples == scenes and len(scenes) < before
+    summary = json.loads((val / "summary.json").read_text())
+    assert summary["cache"]["skipped_shards"] == 0

@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from arma.data.parallel import run_jobs
 from arma.data.scene import Scene
-from arma.data.split import ShardWriter, done_shards, read_shard_summary, shard_done, shard_members
+from arma.data.split import SUCCESS, ShardWriter, done_shards, read_shard_summary, shard_done, shard_members
 from arma.kinematics import ActionVocab, tokens_config
 from arma.labels import label_config
 from arma.labels import labeler as _labeler
@@ -111,11 +111,19 @@ def build_cache(cfg: DictConfig, split_dir: Path) -> dict[str, Any]:
             "samples_per_second": round(new / seconds, 2) if fresh else None}
 
 
+def _scene_shard_digest(scene_shard: str | Path) -> str:
+    """What a cache shard was built from: a hash of its scene shard's marker (member list and statistics)."""
+    return hashlib.sha1((Path(scene_shard) / SUCCESS).read_bytes()).hexdigest()[:16]
+
+
 def _run_cache_job(job: _CacheJob) -> dict[str, Any]:
     import torch
 
+    source = _scene_shard_digest(job.scene_shard)
     if shard_done(job.out) and not job.overwrite:
-        return {**read_shard_summary(job.out)["stats"], "reused": True}
+        stats = read_shard_summary(job.out)["stats"]
+        if stats.get("scene_digest") == source:  # else the scene shard was regenerated since: rebuild
+            return {**stats, "reused": True}
     torch.set_num_threads(1)
     pipe = _Pipeline.from_yaml(job.cfg_yaml)
     files = [Path(job.scene_shard) / name for name in read_shard_summary(job.scene_shard)["scenes"]]
@@ -124,7 +132,7 @@ def _run_cache_job(job: _CacheJob) -> dict[str, Any]:
         scenes = [Scene.load(f) for f in files[i:i + pipe.batch_scenes]]
         for sample in build_samples(scenes, pipe.vocab, pipe.tokens, pipe.labels, pipe.map, pipe.selection):
             writer.write_arrays(str(sample["scenario_id"]), sample)
-    stats = {"samples": len(writer.files), "scene_shard": Path(job.scene_shard).name}
+    stats = {"samples": len(writer.files), "scene_shard": Path(job.scene_shard).name, "scene_digest": source}
     writer.commit(stats)
     return stats
 
