@@ -66,7 +66,13 @@ def done_shards(split_dir: str | os.PathLike, count: int | None = None) -> list[
     shards = sorted(p for p in Path(split_dir).glob("shard-*") if shard_done(p))
     if count is None:
         return shards
-    return [p for p in shards if p.name[len("shard-"):].isdigit() and int(p.name[len("shard-"):]) < count]
+    return [p for p in shards if _index(p) < count]
+
+
+def _index(shard: Path) -> float:
+    """The index in a ``shard-XXXXX`` folder name (inf for another name)."""
+    digits = shard.name[len("shard-"):]
+    return int(digits) if digits.isdigit() else float("inf")
 
 
 def scene_files(split_dir: str | os.PathLike) -> list[Path]:
