@@ -7,6 +7,7 @@ max_steps: -1                    # -1 = no step limit (the pipeline profiles cou
 gradient_clip_val: 1.0
 deterministic: true
 log_every_n_steps: 10
+check_val_every_n_epoch: 1       # validate after every N-th training epoch
 num_sanity_val_steps: 0
 use_distributed_sampler: false   # the DataModule's sampler splits the data across ranks itself (resumable)
 plugins:
