@@ -292,3 +292,26 @@ def test_trainer_schema_keys_are_trainer_arguments() -> None:
     hints, required = schema_fields(Trainer)
     assert required == {"_target_"}
     assert set(hints) - {"_target_"} <= set(inspect.signature(L.Trainer).parameters)
+
+
+PROFILES = sorted(p.stem for p in (CONF / "profile").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", PROFILES)
+def test_every_run_of_a_profile_composes_and_validates(name: str, tmp_path: Path) -> None:
+    """The prepare / train / evaluate commands `pipeline.py profile=<name>` would run, for every variant and task,
+    compose and pass their entry point's schema (a profile override of a key the config lacks fails here)."""
+    from arma.experiments.pipeline import eval_job, train_job
+    from arma.experiments.plan import EVAL_TASKS, profile_from, variants_from
+
+    cfg = _compose("pipeline", tmp_path, f"profile={name}")
+    variants = variants_from(OmegaConf.to_container(cfg.variants, resolve=True))
+    profile = profile_from(OmegaConf.to_container(cfg.profile, resolve=True), variants)
+    variants = profile.variants(variants)
+    raw = ("data.raw_dir=/womd",) if profile.data == "womd" else ()  # the one `???` key of a data group
+    check_config(_compose("prepare", tmp_path, *profile.prepare, *raw), "prepare")
+    jobs = [train_job(tmp_path, profile, v, 1, ()) for v in variants.values()]
+    jobs += [eval_job(tmp_path, profile, task, v, 1, ()) for task in EVAL_TASKS for v in variants]
+    for job in jobs:
+        check_config(_compose(Path(job.script).stem, tmp_path, *job.overrides, *raw), Path(job.script).stem)
+    assert len(jobs) == len(variants) * (1 + len(EVAL_TASKS))
