@@ -54,7 +54,7 @@ def train(overrides: list[str], minutes: float, val_every: int, out: Path, steps
     cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "stage=foundation", f"hydra.run.dir={out}",
            f"+trainer.max_time={limit}", f"trainer.max_steps={steps}", "trainer.max_epochs=100000",
            f"+trainer.val_check_interval={val_every}",
-           "+trainer.check_val_every_n_epoch=null", "~callbacks.rich_progress_bar", "logger=csv"]
+           "trainer.check_val_every_n_epoch=null", "~callbacks.rich_progress_bar", "logger=csv"]
     proc = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(), capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(proc.stderr[-4000:])
