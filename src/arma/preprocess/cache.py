@@ -10,6 +10,7 @@ The resolved config is saved as ``cache-<key>/config.yaml``.
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -111,22 +112,18 @@ def build_cache(cfg: DictConfig, split_dir: Path) -> dict[str, Any]:
             "samples_per_second": round(new / seconds, 2) if fresh else None}
 
 
-def _scene_shard_digest(scene_shard: str | Path) -> str:
-    """What a cache shard was built from: a hash of its scene shard's marker (member list and statistics)."""
-    return hashlib.sha1((Path(scene_shard) / SUCCESS).read_bytes()).hexdigest()[:16]
-
-
 def _run_cache_job(job: _CacheJob) -> dict[str, Any]:
     import torch
 
-    source = _scene_shard_digest(job.scene_shard)
+    marker = (Path(job.scene_shard) / SUCCESS).read_bytes()  # the scene shard's member list and statistics
+    source = hashlib.sha1(marker).hexdigest()[:16]  # what this cache shard is built from
     if shard_done(job.out) and not job.overwrite:
         stats = read_shard_summary(job.out)["stats"]
         if stats.get("scene_digest") == source:  # else the scene shard was regenerated since: rebuild
             return {**stats, "reused": True}
     torch.set_num_threads(1)
     pipe = _Pipeline.from_yaml(job.cfg_yaml)
-    files = [Path(job.scene_shard) / name for name in read_shard_summary(job.scene_shard)["scenes"]]
+    files = [Path(job.scene_shard) / name for name in json.loads(marker)["scenes"]]
     writer = ShardWriter(job.out)
     for i in range(0, len(files), pipe.batch_scenes):
         scenes = [Scene.load(f) for f in files[i:i + pipe.batch_scenes]]
