@@ -3,8 +3,10 @@ DDP with 2 processes against 1, all measured side by side in one run.
 
 Every configuration runs `train.py` (foundation stage, default model sizes) twice, for W and W + M batches without
 validation; the data order is seeded, so both runs train on the same first W batches and the difference is
-exactly batches W .. W + M: its rate excludes start-up, compilation and warm-up. The ladder adds one option at a
-time to the reference (eager kernels, dropout 0.1, plain shuffled batches = the defaults before the speed work):
+exactly batches W .. W + M: its rate excludes start-up, compilation and warm-up (a one-batch run before each pair
+fills inductor's kernel cache, which a new dtype such as bf16 would otherwise fill during the first of the two).
+The ladder adds one option at a time to the reference (eager kernels, dropout 0.1, plain shuffled batches = the
+defaults before the speed work):
 `speed.compile=true`, `model.dropout=0.0`, `loader.bucket_batches=16` (= today's defaults), and optionally
 `trainer.precision=bf16-mixed`. The DDP part compares, at the defaults, 2 processes × 1 thread with 1 process ×
 1 thread (scaling efficiency, goal >= 1.6x) and with 1 process × 2 threads.
@@ -61,7 +63,12 @@ def train_run(overrides: list[str], batches: int, trainer: str, threads: int | N
 
 def marginal_rate(overrides: list[str], warmup: int, measure: int, trainer: str = "cpu",
                   threads: int | None = None) -> float:
-    """Agent-frames/s of batches warmup .. warmup + measure (the difference of two runs)."""
+    """Agent-frames/s of batches warmup .. warmup + measure (the difference of two runs).
+
+    A one-batch run first fills inductor's on-disk kernel cache for this configuration (a new dtype or shape
+    compiles anew), so neither measured run pays for compiling and the difference is training alone.
+    """
+    train_run(overrides, 1, trainer, threads)
     short = train_run(overrides, warmup, trainer, threads)
     long = train_run(overrides, warmup + measure, trainer, threads)
     return (long.agent_frames - short.agent_frames) / (long.seconds - short.seconds)
