@@ -5,8 +5,8 @@ Each kernel runs in one process with one torch thread for ``--seconds``, then in
 Kernels: ``compute`` (128 × 128 fp32 matmuls, resident in each core's L2 cache: the FP units alone),
 ``stream`` (an in-place add over 256 MB: memory bandwidth), and ``attention`` (a forward + backward of a
 64-wide attention block over 4 096 tokens in chunks, a training step's own mix). A compute ratio near 2 says the
-two vCPUs are separate cores; a stream ratio well under it says the memory bus is shared and bounds any
-memory-heavy work — as a training step of the default model is.
+two vCPUs are separate cores; a stream ratio well under it says the memory bus is shared, a bound on any
+memory-heavy work.
 
     .venv/bin/python benchmarks/core_scaling.py [--seconds 8]
 """
@@ -21,7 +21,7 @@ from multiprocessing.synchronize import Barrier
 
 import torch
 
-Kernel = Callable[[], Callable[[], float]]  # builds its tensors; returns one unit of work (its FLOPs or bytes)
+Kernel = Callable[[], Callable[[], float]]  # builds its tensors; its call does one unit of work, returns the amount
 
 
 def compute() -> Callable[[], float]:

@@ -65,8 +65,8 @@ def marginal_rate(overrides: list[str], warmup: int, measure: int, trainer: str 
                   threads: int | None = None) -> float:
     """Agent-frames/s of batches warmup .. warmup + measure (the difference of two runs).
 
-    A one-batch run first fills inductor's on-disk kernel cache for this configuration (a new dtype or shape
-    compiles anew), so neither measured run pays for compiling and the difference is training alone.
+    A one-batch run first fills inductor's on-disk kernel cache for this configuration (a new dtype, such as
+    bf16's, compiles anew), so neither measured run pays for compiling and the difference is training alone.
     """
     train_run(overrides, 1, trainer, threads)
     short = train_run(overrides, warmup, trainer, threads)
