@@ -11,7 +11,8 @@ defaults before the speed work):
 `trainer.precision=bf16-mixed`. The DDP part compares, at the defaults, 2 processes × 1 thread with 1 process ×
 1 thread (scaling efficiency, goal >= 1.6x) and with 1 process × 2 threads.
 
-    .venv/bin/python benchmarks/train_throughput.py [--warmup 3] [--measure 6] [--bf16] [--no-ddp] [override ...]
+    .venv/bin/python benchmarks/train_throughput.py [--warmup 3] [--measure 6] [--bf16] [--no-ddp | --ddp-only]
+        [override ...]
 
 Default overrides: data=sumo (after `python prepare.py data=sumo`) loader.batch_size=8 (the batch every figure in
 the README was measured with; train.py's CPU default is 4).
@@ -80,13 +81,14 @@ def parse() -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("--measure", type=int, default=6, help="measured batches (M)")
     p.add_argument("--bf16", action="store_true", help="also measure trainer.precision=bf16-mixed on the defaults")
     p.add_argument("--no-ddp", action="store_true", help="skip the DDP comparison")
+    p.add_argument("--ddp-only", action="store_true",
+                   help="only the DDP comparison: the defaults with 1 process x 2 threads, 1 x 1 and 2 x 1")
     args, overrides = p.parse_known_args()
     return args, overrides or ["data=sumo", "loader.batch_size=8"]
 
 
-def main() -> None:
-    args, base = parse()
-    print(f"data/overrides: {' '.join(base)}; batches {args.warmup} + {args.measure} measured, 1 process, 2 threads")
+def ladder_rates(base: list[str], args: argparse.Namespace) -> float:
+    """Print the ladder's rates (each against the reference); returns the CPU defaults' rate."""
     ladder = LADDER + ([BF16] if args.bf16 else [])
     rates: dict[str, float] = {}
     for name, extra in ladder:
@@ -94,6 +96,17 @@ def main() -> None:
         print(f"{name:44s} {rates[name]:8.0f} agent-frames/s  {rates[name] / rates[LADDER[0][0]]:5.2f}x reference")
     defaults = rates[LADDER[-1][0]]
     print(f"CPU defaults vs reference: {defaults / rates[LADDER[0][0]]:.2f}x")
+    return defaults
+
+
+def main() -> None:
+    args, base = parse()
+    print(f"data/overrides: {' '.join(base)}; batches {args.warmup} + {args.measure} measured, 1 process, 2 threads")
+    if args.ddp_only:
+        defaults = marginal_rate(base, args.warmup, args.measure)
+        print(f"{'1 process x 2 threads (defaults)':44s} {defaults:8.0f} agent-frames/s")
+    else:
+        defaults = ladder_rates(base, args)
     if args.no_ddp:
         return
     one_thread = marginal_rate(base, args.warmup, args.measure, threads=1)

@@ -144,6 +144,12 @@ def test_bucketed_batches_hold_similar_sizes_and_resume_in_step() -> None:
     shares = [list(EpochShuffleSampler(range(n), seed=3, rank=r, world=2, bucketing=Bucketing(sizes, size, window)))
               for r in range(2)]
     assert set(shares[0]) | set(shares[1]) == set(range(n)) and len(shares[0]) == len(shares[1])
+    padded, step = (plain * 2)[:n + 1], 2 * size  # the epoch's order padded to even shares; 2 ranks' batches a step
+    for start in range(0, n + 1, step * window):  # the ranks' batches of a DDP step are one sorted cut of a window
+        ranked = sorted(padded[start:start + step * window], key=lambda i: sizes[i])
+        cuts = {tuple(sorted(ranked[i:i + step])) for i in range(0, len(ranked), step)}
+        for j in range(start // 2, min((start + step * window) // 2, len(shares[0])), size):
+            assert tuple(sorted(shares[0][j:j + size] + shares[1][j:j + size])) in cuts
 
 
 def test_wandb_logger_runs_offline(sumo_tiny_root: Path, tmp_path: Path) -> None:

@@ -23,9 +23,11 @@ def rank_and_world() -> tuple[int, int]:
 
 @dataclass(frozen=True)
 class Bucketing:
-    """Batches of similar size: each window of ``batches`` × ``batch_size`` consecutive samples of a rank's share
-    is sorted by ``sizes`` (e.g. agents per scene), cut into batches, and (when shuffling) the window's batches
-    are put in a random order. Padding to the largest scene of a batch then costs little."""
+    """Batches of similar size: each window of ``batches`` × ``batch_size`` × W consecutive samples of the epoch's
+    order (W ranks) is sorted by ``sizes`` (e.g. agents per scene) and cut into steps of W × ``batch_size``; (when
+    shuffling) the window's steps are put in a random order, the same on every rank, and rank r reads samples
+    r, r + W, ... of each step. Padding to the largest scene of a batch then costs little, and the W ranks of
+    a DDP step train on batches of about the same size, so none waits long for the others at the all-reduce."""
 
     sizes: Sequence[int]  # one per dataset index
     batch_size: int
@@ -35,8 +37,8 @@ class Bucketing:
 class EpochShuffleSampler(Sampler[int]):
     """Rank r of W reads positions r, r + W, ... of a permutation from ``seed + epoch`` (the identity when not
     ``shuffle``), padded by wrapping around so every rank reads ``ceil(n / W)`` samples (as torch's
-    DistributedSampler), optionally bucketed by size. Lightning calls :meth:`set_epoch`; :meth:`resume_at` drops
-    the part of an epoch already trained on."""
+    DistributedSampler), or, bucketed by size, its share of each step of the bucketed order (:class:`Bucketing`).
+    Lightning calls :meth:`set_epoch`; :meth:`resume_at` drops the part of an epoch already trained on."""
 
     def __init__(self, data: Sized, seed: int, shuffle: bool = True, rank: int | None = None,
                  world: int | None = None, bucketing: Bucketing | None = None):
@@ -66,22 +68,26 @@ class EpochShuffleSampler(Sampler[int]):
             order = list(range(self.n))
         total = math.ceil(self.n / world) * world
         order = (order * math.ceil(total / max(self.n, 1)))[:total]
-        share = order[rank:total:world]
-        return share if self.bucketing is None else self._bucketed(share, rank)
+        if self.bucketing is not None:
+            return self._bucketed(order, rank, world)
+        return order[rank:total:world]
 
-    def _bucketed(self, share: list[int], rank: int) -> list[int]:
-        """``share`` window by window: sorted by size (stable), cut into batches, batches shuffled in the window."""
+    def _bucketed(self, order: list[int], rank: int, world: int) -> list[int]:
+        """Rank ``rank``'s share of ``order`` (padded to a multiple of ``world``), window by window: sorted by size
+        (stable), cut into steps of ``world`` batches, the steps shuffled in the window (one stream for all ranks),
+        every rank taking every ``world``-th sample of a step. With one rank: sorted cuts, batches shuffled."""
         assert self.bucketing is not None
-        size, window = self.bucketing.batch_size, self.bucketing.batch_size * self.bucketing.batches
-        g = torch.Generator().manual_seed(self.seed + self.epoch + BUCKET_SEED_OFFSET * (rank + 1))
+        step = self.bucketing.batch_size * world
+        window = step * self.bucketing.batches
+        g = torch.Generator().manual_seed(self.seed + self.epoch + BUCKET_SEED_OFFSET)
         out: list[int] = []
-        for start in range(0, len(share), window):
-            part = sorted(share[start:start + window], key=lambda i: self.bucketing.sizes[i])
-            batches = [part[i:i + size] for i in range(0, len(part), size)]
-            short = batches.pop() if len(batches[-1]) < size else []  # only the last window's; it stays last
+        for start in range(0, len(order), window):
+            part = sorted(order[start:start + window], key=lambda i: self.bucketing.sizes[i])
+            steps = [part[i:i + step] for i in range(0, len(part), step)]
+            short = steps.pop() if len(steps[-1]) < step else []  # only the last window's; it stays last
             if self.shuffle:
-                batches = [batches[i] for i in torch.randperm(len(batches), generator=g).tolist()]
-            out.extend(i for batch in [*batches, short] for i in batch)
+                steps = [steps[i] for i in torch.randperm(len(steps), generator=g).tolist()]
+            out.extend(i for samples in [*steps, short] for i in samples[rank::world])
         return out
 
     def __iter__(self) -> Iterator[int]:
