@@ -10,7 +10,11 @@ over t. ``--full-steps 80`` measures it all instead. The cached rollout is timed
 full-recompute runs (the machine may be shared); both ratios are printed. The cached reference is the engine as
 first built (eager kernels, history frames fused once per rollout); the fast path fuses the history once per
 scene (``RolloutConfig.share_history``), then also compiles the pairwise kernels; tokens are compared with the
-reference's.
+reference's. ``--reference-src`` runs the reference with another checkout's code instead (in a subprocess, on the same
+scene and weights): the engine as it was at that commit, e.g. before the speed work,
+
+    git worktree add /tmp/arma-base 99e7fb8
+    .venv/bin/python benchmarks/rollout_cache.py --skip-full --reference-src /tmp/arma-base/src
 
     .venv/bin/python benchmarks/rollout_cache.py [--full-steps 4] [--probe-frames 10 50 89] [--threads 2]
 """
@@ -18,12 +22,17 @@ reference's.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
 from arma.models import FoundationModel, ModelBatch, ModelConfig
-from arma.models.fast import compiled_kernels
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.rollout import RolloutConfig, RolloutEngine
 from arma.rollout.euler import control_table, euler_step_fn
@@ -46,14 +55,24 @@ def parse() -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--skip-full", action="store_true", help="only the cached engine: reference vs fast path")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reference-src", type=Path, default=None,
+                   help="run the reference engine from this source tree (another checkout's src/) in a subprocess")
+    p.add_argument("--reference-only", type=Path, default=None, help=argparse.SUPPRESS)  # the subprocess's output
     return p.parse_args()
+
+
+def known_fields(cls: type, values: dict[str, object]) -> dict[str, object]:
+    """``values`` restricted to the dataclass fields ``cls`` has (an older checkout's configs lack newer keys)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in values.items() if k in names}
 
 
 def timed_rollout(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace, steps: int,
                   full: bool, current: int | None = None, share: bool = False) -> tuple[float, torch.Tensor]:
     """Seconds for one rollout run, and its tokens [B, R, N, steps] (``share``: the history fused once per scene)."""
-    cfg = RolloutConfig(num_rollouts=args.rollouts, num_steps=steps, share_history=share,
-                        current_index=args.current if current is None else current, full_recompute=full)
+    cfg = RolloutConfig(**known_fields(RolloutConfig, dict(
+        num_rollouts=args.rollouts, num_steps=steps, share_history=share,
+        current_index=args.current if current is None else current, full_recompute=full)))
     step_fn = euler_step_fn(control_table(N_ACC, N_YAW, ACC_MAX, YAW_MAX), dt=model.cfg.dt)
     engine = RolloutEngine(model, step_fn, cfg)
     start = time.perf_counter()
@@ -77,6 +96,8 @@ def fast_path(model: FoundationModel, batch: ModelBatch, args: argparse.Namespac
               reference_tokens: torch.Tensor) -> None:
     """The cached engine with the history fused once per scene (``share_history``), then also with the compiled
     kernels (speed.compile=true, the evaluation's defaults), against the reference run above."""
+    from arma.models.fast import compiled_kernels  # here: a --reference-src checkout may predate it
+
     shared, shared_tokens = timed_rollout(model, batch, args, args.steps, full=False, share=True)
     print(f"cached, shared history   {args.steps:3d} steps: {shared:8.2f} s ({1e3 * shared / args.steps:.0f} ms/step): "
           f"{reference / shared:.2f}x the reference; {_same(shared_tokens, reference_tokens)}")
@@ -95,25 +116,51 @@ def _same(tokens: torch.Tensor, reference: torch.Tensor) -> str:
     return f"sampled tokens equal: {torch.equal(tokens, reference)} ({100 * share:.2f} %)"
 
 
-def main() -> None:
-    args = parse()
-    torch.set_num_threads(args.threads)
+def scene(args: argparse.Namespace) -> tuple[FoundationModel, ModelBatch]:
+    """The benchmark's model (seeded weights) and scene."""
     frames = args.current + 1 + args.steps
-    cfg = ModelConfig(d_model=64, num_heads=4, num_env_layers=3, num_time_layers=3, d_a=N_ACC * N_YAW,
-                      map_points=args.points, dropout=0.0, max_frames=frames, map_neighbors=0,
-                      agent_feature_frequencies=0, prev_token=False)  # the README figures' model
+    cfg = ModelConfig(**known_fields(ModelConfig, dict(
+        d_model=64, num_heads=4, num_env_layers=3, num_time_layers=3, d_a=N_ACC * N_YAW, map_points=args.points,
+        dropout=0.0, max_frames=frames, map_neighbors=0, agent_feature_frequencies=0,
+        prev_token=False)))  # the README figures' model
     torch.manual_seed(args.seed)
     model = FoundationModel(cfg).eval()
     sizes = RandomSceneSizes(scenes=1, agents=args.agents, frames=frames, polylines=args.polylines,
                              points=args.points, attr_dim=cfg.map_attr_dim, valid_share=1.0)
-    batch = random_batch(sizes, seed=args.seed)
+    return model, random_batch(sizes, seed=args.seed)
+
+
+def reference_run(model: FoundationModel, batch: ModelBatch, args: argparse.Namespace) -> tuple[float, torch.Tensor]:
+    """The reference cached run (eager, history per rollout), here or with ``--reference-src``'s code."""
+    if args.reference_src is None:
+        timed_rollout(model, batch, args, 1, full=False)  # warm-up
+        return timed_rollout(model, batch, args, args.steps, full=False)
+    with tempfile.TemporaryDirectory(prefix="arma-rollout-ref-") as tmp:
+        out = Path(tmp) / "reference.pt"
+        argv = [a for a in sys.argv[1:] if a != "--skip-full"]
+        env = {**os.environ, "PYTHONPATH": str(args.reference_src.resolve())}
+        subprocess.run([sys.executable, __file__, *argv, "--reference-only", str(out)], env=env, check=True)
+        result = torch.load(out)
+    return result["seconds"], result["tokens"]
+
+
+def main() -> None:
+    args = parse()
+    torch.set_num_threads(args.threads)
+    model, batch = scene(args)
+    if args.reference_only is not None:  # the subprocess of --reference-src
+        args.reference_src = None
+        seconds, tokens = reference_run(model, batch, args)
+        torch.save({"seconds": seconds, "tokens": tokens}, args.reference_only)
+        return
+    cfg = model.cfg
     print(f"scene: {args.agents} agents x {args.rollouts} rollouts, {args.polylines} polylines x {args.points} "
           f"points; D={cfg.d_model}, heads={cfg.num_heads}, L_env={cfg.num_env_layers}, "
           f"L_time={cfg.num_time_layers}, d_a={cfg.d_a}; {args.steps} steps; threads={args.threads}")
-    timed_rollout(model, batch, args, 1, full=False)  # warm-up
-    cached, cached_tokens = timed_rollout(model, batch, args, args.steps, full=False)
-    print(f"cached (reference: eager, history fused per rollout) {args.steps:3d} steps: {cached:8.2f} s measured "
-          f"({1e3 * cached / args.steps:.0f} ms/step)")
+    cached, cached_tokens = reference_run(model, batch, args)
+    where = "this checkout" if args.reference_src is None else f"code of {args.reference_src}"
+    print(f"cached (reference: eager, history fused per rollout; {where}) {args.steps:3d} steps: {cached:8.2f} s "
+          f"measured ({1e3 * cached / args.steps:.0f} ms/step)")
     fast_path(model, batch, args, cached, cached_tokens)
     if args.skip_full:
         return

@@ -21,10 +21,12 @@ def test_pair_scores_equal_the_rotated_key_dot_product() -> None:
     g = torch.Generator().manual_seed(0)
     q, k = torch.randn(3, 2, 4, 8, generator=g, dtype=torch.float64), torch.randn(3, 2, 5, 8, generator=g,
                                                                                      dtype=torch.float64)
-    angle = torch.randn(3, 1, 4, 5, 4, generator=g, dtype=torch.float64) * 3
+    angle = torch.randn(3, 1, 4, 5, 4, generator=g, dtype=torch.float64) * 3  # [B, 1, Q, K, d/2]
     rotated = rotate(k[..., None, :, :], *rotation(angle))  # [3, 2, 4, 5, 8]
     explicit = (rotated * q[..., :, None, :]).sum(-1)
-    torch.testing.assert_close(rotary_pair_scores(q, k, angle.cos(), angle.sin()), explicit, atol=1e-12, rtol=0)
+    keys_last = angle.transpose(-1, -2)  # the kernel's layout [B, 1, Q, d/2, K]
+    scores = rotary_pair_scores(q, k.transpose(-1, -2), keys_last.cos(), keys_last.sin())
+    torch.testing.assert_close(scores, explicit, atol=1e-12, rtol=0)
 
 
 def test_compiled_logits_and_gradients_match_the_reference() -> None:

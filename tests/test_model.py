@@ -128,6 +128,17 @@ def test_causality(scene: tuple[ModelConfig, ModelBatch], t: int, neighbors: int
     assert_causal(tiny_cfg(map_neighbors=neighbors), scene[1], t)
 
 
+def test_last_frame_logits_are_the_windows_last(scene: tuple[ModelConfig, ModelBatch]) -> None:
+    """``decode_history(last=True)`` (the rollout's step) gives the last frame of the whole window's logits."""
+    cfg, batch = scene
+    model = FoundationModel(cfg).double().eval()
+    env = model.encode_env(batch)
+    full = model.decode_history(env, None, batch.agent_keys())
+    last = model.decode_history(env, None, batch.agent_keys(), last=True)
+    assert last.shape == (*full.shape[:2], 1, full.shape[-1])
+    torch.testing.assert_close(last, full[:, :, -1:], atol=1e-12, rtol=0)
+
+
 def assert_causal(cfg: ModelConfig, batch: ModelBatch, t: int) -> None:
     """Outputs at frames <= t ignore every input after t (states, validity, signals, meta-actions); later ones
     read them."""

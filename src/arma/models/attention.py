@@ -10,7 +10,7 @@ from torch import Tensor, nn
 from arma.models.cache import KVCache
 from arma.models.config import ModelConfig
 from arma.models.layers import FeedForward, masked_softmax
-from arma.models.rope import PairGeometry, pose_scores, rope_1d
+from arma.models.rope import PairGeometry, pose_scores, rope_1d, rope_heading
 
 
 class _Projections(nn.Module):
@@ -61,12 +61,21 @@ class PoseAttentionBlock(nn.Module):
         q, k, v = self.proj.qkv(q_in, kv_in)  # [..., H, Q | K, d]
         return self.ffn(x + self._attend(q, k, v, geometry, key_mask))
 
-    def key_values(self, context: Tensor) -> Tensor:
-        """Cross-attention keys and values of context [..., K, D], concatenated -> [..., K, 2D]."""
+    def key_values(self, context: Tensor, heading: Tensor | None = None) -> Tensor:
+        """Cross-attention keys and values of context [..., K, D], concatenated -> [..., K, 2D].
+
+        With ``heading`` (rad, broadcastable to context's leading dims) the heading heads' keys come rotated by
+        it: directional RoPE applied once here, for a :class:`PairGeometry` without key headings to read as is.
+        """
         if self.norm_kv is None:
             raise ValueError("a self-attention PoseAttentionBlock takes no context")
         kv_in = self.norm_kv(context)
-        return torch.cat((self.proj.k(kv_in), self.proj.v(kv_in)), dim=-1)
+        k = self.proj.k(kv_in)  # [..., K, D], head h in dims [h d, (h + 1) d)
+        if heading is not None and self.position_heads < self.proj.heads:
+            split = self.position_heads * self.proj.head_dim
+            by_heading = k[..., split:].unflatten(-1, (-1, self.proj.head_dim))  # [..., K, H - Hp, d]
+            k = torch.cat((k[..., :split], rope_heading(by_heading, heading[..., None]).flatten(-2)), dim=-1)
+        return torch.cat((k, self.proj.v(kv_in)), dim=-1)
 
     def forward_kv(self, x: Tensor, geometry: PairGeometry, key_mask: Tensor, key_values: Tensor) -> Tensor:
         """:meth:`forward` with the context's keys and values given: key_values [..., K, 2D] (rows of

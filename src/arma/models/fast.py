@@ -1,6 +1,6 @@
 """The fast path: the model's elementwise hot spots — the pairwise rotary scores and the pairwise rotary geometry —
 compiled by ``torch.compile`` into fused loops (forward and backward), for the whole process (compiling the
-per-token rotations too was measured: no gain in rollouts).
+per-token rotations too was measured: no gain in rollouts; compiling the attention softmax: no gain either).
 
 The eager functions in :mod:`arma.models.rope` stay the reference; :func:`configure_speed` swaps the compiled forms
 in only after they compiled and matched the reference on a probe, and otherwise keeps the reference with one
@@ -63,15 +63,18 @@ def _compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
 def _probe(kernels: Mapping[str, Callable[..., Any]]) -> None:
     """Run the compiled kernels forward and backward on small inputs and compare them with the reference."""
     g = torch.Generator().manual_seed(0)
-    q, k = torch.randn(2, 2, 3, 8, generator=g), torch.randn(2, 2, 5, 8, generator=g)
-    angle = torch.randn(2, 1, 3, 5, 4, generator=g)
+    q, k_t = torch.randn(2, 2, 3, 8, generator=g), torch.randn(2, 2, 8, 5, generator=g)  # keys transposed
+    angle = torch.randn(2, 1, 3, 4, 5, generator=g)  # [B, 1, Q, d/2, K]
     pose = torch.randn(2, 4, 3, generator=g) * 10
-    cases = {"pair_scores": (q, k, angle.cos(), angle.sin()), "pair_rotation": (pose[:, :3], pose, 8, 100.0)}
+    heading = pose[:, :3, 2]
+    freq = rope.frequencies(2, 8, 100.0, pose)
+    cases = {"pair_scores": (q, k_t, angle.cos(), angle.sin()),
+             "pair_angles": (pose[:, :3, :2], heading.cos(), heading.sin(), pose[..., :2], freq)}
     for name, args in cases.items():
         x = args[0].clone().requires_grad_()
         ref_x = args[0].clone().requires_grad_()
         out, ref = kernels[name](x, *args[1:]), rope.REFERENCE_KERNELS[name](ref_x, *args[1:])
-        if isinstance(ref, tuple):  # pair_rotation: (cos, sin)
+        if isinstance(ref, tuple):  # pair_angles: (cos, sin)
             out, ref = torch.stack(out), torch.stack(ref)
         out.square().sum().backward()
         ref.square().sum().backward()

@@ -54,13 +54,15 @@ class FoundationModel(nn.Module):
         return self.encode_frames(batch, 0, batch.num_frames, ctx)
 
     def decode_history(self, env: Tensor, injections: list[Tensor] | None = None, valid: Tensor | None = None,
-                       cache: list[KVCache] | None = None) -> Tensor:
+                       cache: list[KVCache] | None = None, last: bool = False) -> Tensor:
         """Attn4 + MLP head. env [B, N, F, D], injections L_time + 1 × [B, N, F, D], valid [B, N, F].
 
-        Returns logits [B, N, F, d_a]; with ``cache`` the F frames continue the cached ones.
+        Returns logits [B, N, F, d_a] (``last``: of the last frame only, [B, N, 1, d_a]); with ``cache`` the F
+        frames continue the cached ones.
         """
         valid = env.new_ones(env.shape[:3], dtype=bool) if valid is None else valid
-        return self.head(self.history(env, valid, injections, cache))
+        hidden = self.history(env, valid, injections, cache)  # [B, N, F, D]
+        return self.head(hidden[:, :, -1:] if last else hidden)
 
     def new_cache(self, batch: int, agents: int, like: Tensor) -> list[KVCache]:
         """Empty KV caches of the temporal layers for B * N agents."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor, nn
@@ -20,7 +20,7 @@ class MapContext:
     mask: Tensor  # [B, K] bool
     # L_env × [B, K, S, 2D]: agent→map keys | values of every map token (after that layer's map↔map attention)
     # under every signal state, so a frame gathers its rows (its k nearest per agent with model.map_neighbors)
-    # instead of projecting the tokens again
+    # instead of projecting the tokens again; the heading heads' keys come rotated by their token's heading
     signal_kv: list[Tensor]
 
     def table_rows(self, scene: Tensor, token: Tensor, state: Tensor) -> Tensor:
@@ -61,10 +61,12 @@ class EnvironmentFusion(nn.Module):
         self.chunk = cfg.env_frame_chunk
         self.cfg = cfg
 
-    def geometry(self, query_pose: Tensor, key_pose: Tensor) -> PairGeometry:
-        """RoPE geometry of queries at [..., Q, 3] reading keys at [..., K, 3], shared by all layers."""
-        return pair_geometry(query_pose, key_pose, self.cfg.head_dim, self.cfg.rope_position_base,
-                             self.cfg.num_position_heads)
+    def geometry(self, query_pose: Tensor, key_pose: Tensor, keys_rotated: bool = False) -> PairGeometry:
+        """RoPE geometry of queries at [..., Q, 3] reading keys at [..., K, 3], shared by all layers
+        (``keys_rotated``: keys whose heading heads come rotated already, the map tables')."""
+        geometry = pair_geometry(query_pose, key_pose, self.cfg.head_dim, self.cfg.rope_position_base,
+                                 self.cfg.num_position_heads)
+        return replace(geometry, key_heading=None) if keys_rotated else geometry
 
     def encode_map(self, tokens: Tensor, pose: Tensor, mask: Tensor) -> MapContext:
         """Map↔map attention of every layer. tokens [B, K, D], pose [B, K, 3], mask [B, K]."""
@@ -73,7 +75,8 @@ class EnvironmentFusion(nn.Module):
         for layer in self.layers:
             tokens = layer.map_self(tokens, geometry, mask)
             # token + signal embedding, as the frames see them, under every state: a frame gathers its rows
-            signal_kv.append(layer.agent_map.key_values(tokens[:, :, None] + layer.signal_embed.weight))
+            signal_kv.append(layer.agent_map.key_values(tokens[:, :, None] + layer.signal_embed.weight,
+                                                        pose[:, :, None, 2]))  # [B, K, S, 2D]
         return MapContext(pose=pose, mask=mask, signal_kv=signal_kv)
 
     def forward(self, agents: Tensor, pose: Tensor, keys: Tensor, signal: Tensor, ctx: MapContext) -> Tensor:
@@ -95,7 +98,7 @@ class EnvironmentFusion(nn.Module):
             return self._fuse_nearest(h, agent_pose, agent_keys, among_agents, signal, ctx)
         map_pose = ctx.pose[:, None].expand(batch, frames, *ctx.pose.shape[1:]).flatten(0, 1)  # [B*F, K, 3]
         map_keys = ctx.mask[:, None].expand(batch, frames, ctx.mask.shape[1]).flatten(0, 1)  # [B*F, K]
-        agents_to_map = self.geometry(agent_pose, map_pose)
+        agents_to_map = self.geometry(agent_pose, map_pose, keys_rotated=True)
         scene = torch.arange(batch, device=h.device)[:, None, None]  # [B, 1, 1]
         token = torch.arange(signal.shape[-1], device=h.device)  # [K]
         rows = ctx.table_rows(scene, token, signal).flatten(0, 1)  # [B*F, K]
@@ -114,7 +117,8 @@ class EnvironmentFusion(nn.Module):
         scene = torch.arange(batch, device=h.device).repeat_interleave(frames)  # [B*F]
         map_pose = ctx.pose[scene]  # [B*F, K, 3]
         index, near_keys = nearest_map_tokens(agent_pose, map_pose, ctx.mask[scene], self.cfg.map_neighbors)
-        agents_to_map = self.geometry(agent_pose[..., None, :], gather_rows(map_pose, index))  # [B*F, N, 1 | k]
+        agents_to_map = self.geometry(agent_pose[..., None, :], gather_rows(map_pose, index),
+                                      keys_rotated=True)  # [B*F, N, 1 | k]
         state = signal.flatten(0, 1).gather(1, index.flatten(1)).view_as(index)  # [B*F, N, k] its signal
         rows = ctx.table_rows(scene[:, None, None], index, state)  # [B*F, N, k]
         for i, layer in enumerate(self.layers):

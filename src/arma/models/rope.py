@@ -83,16 +83,37 @@ def relative_pose(query_pose: Tensor, key_pose: Tensor) -> Tensor:
 class PairGeometry:
     """What the RoPE heads need about one query set and one key set; shared by every layer reading it."""
 
-    cos: Tensor | None  # [..., 1, Q, K, d/2] pair angles of each key's position in each query's frame
-    sin: Tensor | None  # [..., 1, Q, K, d/2]
+    cos: Tensor | None  # [..., 1, Q, d/2, K] pair angles of each key's position in each query's frame
+    sin: Tensor | None  # [..., 1, Q, d/2, K]
     query_heading: Tensor  # [..., Q]
-    key_heading: Tensor  # [..., K]
+    key_heading: Tensor | None  # [..., K]; None: the keys of the heading heads come rotated by their headings already
 
 
 def pair_rotation(query_pose: Tensor, key_pose: Tensor, head_dim: int, base: float) -> tuple[Tensor, Tensor]:
-    """cos, sin [..., 1, Q, K, d/2] of the 2D RoPE pair angles of every key's position in every query's frame."""
-    rel = relative_pose(query_pose, key_pose)[..., None, :, :, :AXES]  # [..., 1, Q, K, 2]
-    angle = position_angles(rel, head_dim, base)  # [..., 1, Q, K, d/2]
+    """cos, sin [..., 1, Q, d/2, K] of the 2D RoPE pair angles of every key's position in every query's frame
+    (keys last: the pairwise kernels' loops run along K).
+
+    What depends on the query alone (its heading's cos / sin) and on neither (the frequencies) is computed here,
+    once, so the pairwise kernel (``KERNELS["pair_angles"]``) does per pair only the frame change and the trig.
+    """
+    heading = query_pose[..., 2]  # [..., Q]
+    freq = frequencies(head_dim // (HALVES * AXES), head_dim, base, query_pose)  # [d/4]
+    return KERNELS["pair_angles"](query_pose[..., :AXES], heading.cos(), heading.sin(), key_pose[..., :AXES], freq)
+
+
+def relative_pair_angles(query_xy: Tensor, heading_cos: Tensor, heading_sin: Tensor, key_xy: Tensor,
+                         freq: Tensor) -> tuple[Tensor, Tensor]:
+    """cos, sin [..., 1, Q, d/2, K] of the pair angles (x·θ_i, y·θ_i) of every key in every query's frame.
+
+    query_xy [..., Q, 2] with its heading's cos / sin [..., Q], key_xy [..., K, 2], freq [d/4] θ_i; the frame
+    change is :func:`relative_pose`'s and the angles :func:`position_angles`', in the same operations.
+    """
+    dx = key_xy[..., None, :, 0] - query_xy[..., :, None, 0]  # [..., Q, K]
+    dy = key_xy[..., None, :, 1] - query_xy[..., :, None, 1]
+    cos, sin = heading_cos[..., :, None], heading_sin[..., :, None]  # [..., Q, 1]
+    x, y = cos * dx + sin * dy, cos * dy - sin * dx  # [..., Q, K] the key in the query's frame
+    freq = freq[:, None]  # [d/4, 1]
+    angle = torch.cat((x[..., None, :] * freq, y[..., None, :] * freq), dim=-2)[..., None, :, :, :]  # [.., 1, Q, d/2, K]
     return angle.cos(), angle.sin()
 
 
@@ -101,28 +122,30 @@ def pair_geometry(query_pose: Tensor, key_pose: Tensor, head_dim: int, base: flo
     """Geometry of queries at query_pose [..., Q, 3] reading keys at key_pose [..., K, 3]."""
     cos = sin = None
     if position_heads > 0:
-        cos, sin = KERNELS["pair_rotation"](query_pose, key_pose, head_dim, base)
+        cos, sin = pair_rotation(query_pose, key_pose, head_dim, base)
     return PairGeometry(cos=cos, sin=sin, query_heading=query_pose[..., 2], key_heading=key_pose[..., 2])
 
 
-def rotary_pair_scores(q: Tensor, k: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
-    """Logits of q [..., H, Q, d] against keys k [..., H, K, d] each rotated by its own pair angles.
+def rotary_pair_scores(q: Tensor, k_t: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
+    """Logits of q [..., H, Q, d] against keys k_t [..., H, d, K] (transposed) each rotated by its own pair angles.
 
-    cos, sin [..., 1, Q, K, d/2] -> [..., H, Q, K]. Rotating key pair (k1, k2) by α and taking the dot
+    cos, sin [..., 1, Q, d/2, K] -> [..., H, Q, K]. Rotating key pair (k1, k2) by α and taking the dot
     product with (q1, q2) gives (q1 k1 + q2 k2) cos α + (q2 k1 - q1 k2) sin α, so no rotated key tensor
-    is built; :mod:`arma.models.fast` compiles this function into one fused loop.
+    is built; :mod:`arma.models.fast` compiles this function into one fused loop, which runs along K (the
+    innermost dim of every operand but q) and sums over the d/2 pairs.
     """
-    q1, q2 = (part[..., :, None, :] for part in q.chunk(HALVES, dim=-1))  # [..., H, Q, 1, d/2]
-    k1, k2 = (part[..., None, :, :] for part in k.chunk(HALVES, dim=-1))  # [..., H, 1, K, d/2]
-    return ((q1 * k1 + q2 * k2) * cos + (q2 * k1 - q1 * k2) * sin).sum(-1)
+    q1, q2 = (part[..., :, :, None] for part in q.chunk(HALVES, dim=-1))  # [..., H, Q, d/2, 1]
+    k1, k2 = (part[..., None, :, :] for part in k_t.chunk(HALVES, dim=-2))  # [..., H, 1, d/2, K]
+    return ((q1 * k1 + q2 * k2) * cos + (q2 * k1 - q1 * k2) * sin).sum(-2)
 
 
 def _pair_scores(q: Tensor, k: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
     """:func:`rotary_pair_scores` (the active kernel) with the leading dims flattened into one, so that a compiled
-    kernel sees one rank. q [..., H, Q, d], k [..., H, K, d], cos / sin [..., 1, Q, K, d/2] -> [..., H, Q, K]."""
+    kernel sees one rank, and the keys transposed (contiguous along K). q [..., H, Q, d], k [..., H, K, d],
+    cos / sin [..., 1, Q, d/2, K] -> [..., H, Q, K]."""
     lead = q.shape[:-3]
     flat = [x.expand(*lead, *x.shape[-n:]).reshape(-1, *x.shape[-n:])
-            for x, n in ((q, 3), (k, 3), (cos, 4), (sin, 4))]
+            for x, n in ((q, 3), (k.transpose(-1, -2).contiguous(), 3), (cos, 4), (sin, 4))]
     return KERNELS["pair_scores"](*flat).view(*lead, *q.shape[-3:-1], k.shape[-2])
 
 
@@ -139,12 +162,15 @@ def pose_scores(q: Tensor, k: Tensor, geometry: PairGeometry, position_heads: in
                                   geometry.cos, geometry.sin))  # [..., Hp, Q, K]
     if position_heads < q.shape[-3]:
         q_dir = rope_heading(q[..., position_heads:, :, :], geometry.query_heading[..., None, :])
-        k_dir = rope_heading(k[..., position_heads:, :, :], geometry.key_heading[..., None, :])
+        k_dir = k[..., position_heads:, :, :]
+        if geometry.key_heading is not None:
+            k_dir = rope_heading(k_dir, geometry.key_heading[..., None, :])
         parts.append(q_dir @ k_dir.transpose(-1, -2))  # [..., Hh, Q, K]
     return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-3)
 
 
 # The implementations the model calls: these eager functions (the reference) unless arma.models.fast has swapped in
 # their compiled forms for this process.
-REFERENCE_KERNELS: dict[str, Callable[..., Any]] = {"pair_scores": rotary_pair_scores, "pair_rotation": pair_rotation}
+REFERENCE_KERNELS: dict[str, Callable[..., Any]] = {"pair_scores": rotary_pair_scores,
+                                                     "pair_angles": relative_pair_angles}
 KERNELS: dict[str, Callable[..., Any]] = dict(REFERENCE_KERNELS)

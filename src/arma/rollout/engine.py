@@ -179,7 +179,7 @@ class RolloutEngine:
             self._hold_meta(buf, frame)
         injections = None if self.injector is None else self.injector(buf.meta[:, :, first:frame + 1])
         history = None if caches is None else caches.history
-        return self.foundation.decode_history(env, injections, keys, history)[:, :, -1]
+        return self.foundation.decode_history(env, injections, keys, history, last=True)[:, :, -1]
 
     def _meta_logits(self, buf: RolloutBuffers, env: Tensor, keys: Tensor, frame: int, caches: _Caches | None,
                      incremental: bool) -> Tensor:
