@@ -6,7 +6,7 @@ import warnings
 
 import pytest
 import torch
-from test_model import SIZES, all_outputs, meta_labels, models, tiny_cfg
+from test_model import SIZES, all_outputs, meta_labels, models, se2, tiny_cfg
 
 from arma.models import FoundationModel, rope
 from arma.models.fast import SpeedConfigError, compiled_kernels, configure_speed, use_compiled_kernels
@@ -14,6 +14,7 @@ from arma.models.random_batch import random_batch
 from arma.models.rope import rotary_pair_scores, rotate, rotation
 
 COMPILED_ATOL = 2e-5  # float32 logits, compiled vs eager (seen ~1e-6: the fused loop sums in another order)
+BF16_TOLERANCE = 0.02  # bf16-mixed logits vs float32, as a share of the largest logit (seen 0.007 on the tiny model)
 
 
 def test_pair_scores_equal_the_rotated_key_dot_product() -> None:
@@ -67,6 +68,27 @@ def test_compiled_outputs_of_every_module_match_float64() -> None:
     keys = batch.agent_keys()
     for name in ref:
         torch.testing.assert_close(fast[name][keys], ref[name][keys], atol=1e-10, rtol=0, msg=name)
+
+
+@pytest.mark.parametrize("neighbors", [0, 4])
+def test_bf16_mixed_logits_stay_near_float32_and_invariant(neighbors: int) -> None:
+    """``trainer.precision=bf16-mixed`` (CPU autocast) with the compiled kernels: logits within BF16_TOLERANCE of
+    the float32 reference's largest logit, and SE(2)-invariant to the same tolerance."""
+    cfg = tiny_cfg(map_neighbors=neighbors)
+    batch = random_batch(SIZES, seed=3)
+    torch.manual_seed(0)
+    model = FoundationModel(cfg).eval()
+    keys = batch.agent_keys()
+    with torch.no_grad():
+        ref = model(batch)[keys]
+        with compiled_kernels(), torch.autocast("cpu", dtype=torch.bfloat16):
+            fast = model(batch)[keys]
+            moved = model(se2(batch, angle=-0.7, shift=(-40.0, 95.0)))[keys]
+    assert fast.dtype == torch.bfloat16  # the head ran in bf16
+    bound = BF16_TOLERANCE * float(ref.abs().max())
+    assert float((fast.float() - ref).abs().max()) <= bound
+    assert float((moved.float() - fast.float()).abs().max()) <= bound
+    assert float((fast.float() - ref).abs().max()) > 0  # bf16 did run: it rounds
 
 
 def _no_compiler(fn: object) -> object:
