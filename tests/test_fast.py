@@ -30,6 +30,18 @@ def test_pair_scores_equal_the_rotated_key_dot_product() -> None:
     torch.testing.assert_close(scores, explicit, atol=1e-12, rtol=0)
 
 
+def test_pair_angles_are_the_position_angles_of_the_relative_pose() -> None:
+    """The factored pair geometry (query terms and frequencies outside the pair loop, keys last) gives the angles
+    of each key's pose in each query's frame, as :func:`rope.relative_pose` defines it."""
+    g = torch.Generator().manual_seed(1)
+    query, key = (torch.randn(2, n, 3, generator=g, dtype=torch.float64) * 30 for n in (4, 6))
+    cos, sin = rope.pair_rotation(query, key, 16, 100.0)  # [2, 1, 4, 8, 6]
+    angle = rope.position_angles(rope.relative_pose(query, key)[..., :2], 16, 100.0)  # [2, 4, 6, 8]
+    expected = angle.transpose(-1, -2)[:, None]
+    torch.testing.assert_close(cos, expected.cos(), atol=1e-12, rtol=0)
+    torch.testing.assert_close(sin, expected.sin(), atol=1e-12, rtol=0)
+
+
 def test_compiled_logits_and_gradients_match_the_reference() -> None:
     """float32 logits and gradients with the nearest-map-token reads (the default; the float64 test below
     covers reading the whole map)."""

@@ -113,7 +113,7 @@ def relative_pair_angles(query_xy: Tensor, heading_cos: Tensor, heading_sin: Ten
     cos, sin = heading_cos[..., :, None], heading_sin[..., :, None]  # [..., Q, 1]
     x, y = cos * dx + sin * dy, cos * dy - sin * dx  # [..., Q, K] the key in the query's frame
     freq = freq[:, None]  # [d/4, 1]
-    angle = torch.cat((x[..., None, :] * freq, y[..., None, :] * freq), dim=-2)[..., None, :, :, :]  # [.., 1, Q, d/2, K]
+    angle = torch.cat((x[..., None, :] * freq, y[..., None, :] * freq), dim=-2)[..., None, :, :, :]  # [., 1, Q, d/2, K]
     return angle.cos(), angle.sin()
 
 
