@@ -137,9 +137,8 @@ def reference_run(model: FoundationModel, batch: ModelBatch, args: argparse.Name
         return timed_rollout(model, batch, args, args.steps, full=False)
     with tempfile.TemporaryDirectory(prefix="arma-rollout-ref-") as tmp:
         out = Path(tmp) / "reference.pt"
-        argv = [a for a in sys.argv[1:] if a != "--skip-full"]
         env = {**os.environ, "PYTHONPATH": str(args.reference_src.resolve())}
-        subprocess.run([sys.executable, __file__, *argv, "--reference-only", str(out)], env=env, check=True)
+        subprocess.run([sys.executable, __file__, *sys.argv[1:], "--reference-only", str(out)], env=env, check=True)
         result = torch.load(out)
     return result["seconds"], result["tokens"]
 

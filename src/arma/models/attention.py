@@ -61,17 +61,17 @@ class PoseAttentionBlock(nn.Module):
         q, k, v = self.proj.qkv(q_in, kv_in)  # [..., H, Q | K, d]
         return self.ffn(x + self._attend(q, k, v, geometry, key_mask))
 
-    def key_values(self, context: Tensor, heading: Tensor | None = None) -> Tensor:
+    def key_values(self, context: Tensor, heading: Tensor) -> Tensor:
         """Cross-attention keys and values of context [..., K, D], concatenated -> [..., K, 2D].
 
-        With ``heading`` (rad, broadcastable to context's leading dims) the heading heads' keys come rotated by
-        it: directional RoPE applied once here, for a :class:`PairGeometry` without key headings to read as is.
+        The heading heads' keys come rotated by ``heading`` (rad, broadcastable to context's leading dims):
+        directional RoPE applied once here, for a :class:`PairGeometry` without key headings to read as is.
         """
         if self.norm_kv is None:
             raise ValueError("a self-attention PoseAttentionBlock takes no context")
         kv_in = self.norm_kv(context)
         k = self.proj.k(kv_in)  # [..., K, D], head h in dims [h d, (h + 1) d)
-        if heading is not None and self.position_heads < self.proj.heads:
+        if self.position_heads < self.proj.heads:
             split = self.position_heads * self.proj.head_dim
             by_heading = k[..., split:].unflatten(-1, (-1, self.proj.head_dim))  # [..., K, H - Hp, d]
             k = torch.cat((k[..., :split], rope_heading(by_heading, heading[..., None]).flatten(-2)), dim=-1)
