@@ -142,7 +142,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=None, help="optimizer steps (with --reference / --against)")
     p.add_argument("--reference", action="store_true", help="fast path vs speed.compile=false at the same steps")
     p.add_argument("--against", action="append", default=[], help="override compared at the same steps (with --steps)")
-    p.add_argument("--keep", default=None, help="folder for the compared runs (kept; default: a temporary one)")
+    p.add_argument("--keep", default=None, help="folder for the runs (kept, e.g. for token_predictability.py --ckpt; default: a temporary one)")
     p.add_argument("--out", default=str(ROOT / "outputs" / "benchmarks" / "learning_curve.png"))
     args = p.parse_args()
     overrides = [a for a in args.args if "=" in a]
@@ -153,7 +153,7 @@ def main() -> None:
         against, name = (["speed.compile=false"], "reference") if args.reference else (args.against, "other")
         same_steps(overrides, args.steps, args.val_every, against, name, args.keep)
         return
-    with tempfile.TemporaryDirectory(prefix="arma-curve-") as tmp:
+    with (contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory(prefix="arma-curve-")) as tmp:
         run = Path(tmp) / "run"
         train(overrides, minutes, args.val_every, run)
         cfg = OmegaConf.load(run / "config_resolved.yaml")

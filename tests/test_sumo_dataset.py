@@ -29,7 +29,7 @@ from arma.data.sumo.convert import FUTURE_SHARE, MANEUVERS, STATIONARY_PATH_M, S
 from arma.data.sumo.demand import PEDESTRIAN_TYPE, VehicleType
 from arma.data.sumo.map_build import CONN_DIR_CODES, NetMap, resample
 from arma.data.sumo.prepare import NetworkSpec, ShardJob
-from arma.data.sumo.simulate import SimLog
+from arma.data.sumo.simulate import SimLog, resimulate, run_simulation
 
 pytestmark = pytest.mark.slow
 SPLITS = ("train", "val", "test")
@@ -557,6 +557,36 @@ def test_generation_is_deterministic(sumo_tiny_root: Path, tmp_path: Path) -> No
     ref = scene_files(sumo_tiny_root / "sumo_tiny" / "val")
     assert [p.name for p in ours] == [p.name for p in ref]
     assert all(a.read_bytes() == b.read_bytes() for a, b in zip(ours, ref, strict=True))
+
+
+def test_a_saved_state_replays_with_the_runs_seed_and_branches_with_another(sumo_tiny_val: Path,
+                                                                            tmp_path: Path) -> None:
+    stats = read_shard_summary(done_shards(sumo_tiny_val)[0])["stats"]
+    data, seed = OmegaConf.create(stats["data_config"]), int(stats["sim_seed"])
+    net, _, _, _ = sumo_prepare.network_demand(
+        sumo_prepare.build_network(NetworkSpec(**stats["network_spec"]), data, tmp_path), data, seed, tmp_path)
+    routes, lat, time, frames = tmp_path / "trips.rou.xml", float(data.sim.lateral_resolution), 40.0, 10
+    run = run_simulation(net, routes, tmp_path, time + 2.0, DT, lat, seed, save_states=(time,))
+    now = int(round(time / DT)) - 1  # the state holds the agents after this frame
+
+    def frame(log: SimLog, f: int) -> dict[str, tuple[float, float, float]]:
+        rows = slice(log.frame_start[f], log.frame_start[f + 1])
+        return {str(n): (x, y, v) for n, x, y, v in
+                zip(log.agent_names[log.agent[rows]], log.x[rows], log.y[rows], log.speed[rows], strict=True)}
+
+    replay, branch = (resimulate(net, routes, tmp_path, time, frames, DT, lat, s) for s in (seed, seed + 1))
+    assert replay.frame.min() == now + 1 and replay.frame.max() == now + frames
+    people = [n for n in frame(run, now + 1) if n.startswith("p")]
+    assert people and set(frame(replay, now + 1)) == set(frame(run, now + 1))  # persons are in the state too
+    same, differ = [], []  # per moving agent and frame: the replay's speed equals the run's; the branch's differs
+    for f in range(now + 1, now + frames + 1):
+        ours, theirs, other = frame(run, f), frame(replay, f), frame(branch, f)
+        moving = [n for n in ours if ours[n][2] > 1.0 and n in theirs and n in other]
+        same.append([abs(ours[n][2] - theirs[n][2]) < 1e-6 for n in moving])
+        differ.append([abs(ours[n][2] - other[n][2]) > 1e-6 for n in moving])
+    assert len(same[0]) >= 5 and np.mean(same[0]) >= 0.95  # SUMO's speeds continue the run
+    assert np.mean(np.concatenate(same)) >= 0.9  # (a reload is not bit-exact: a few agents drift apart later)
+    assert np.mean(np.concatenate(differ)) > 0.3  # another seed draws other dawdling
 
 
 def test_resume_redoes_only_unfinished_shards(sumo_tiny_root: Path, tmp_path: Path) -> None:

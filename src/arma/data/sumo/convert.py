@@ -88,6 +88,17 @@ class _Window:
     lc_maneuver: np.ndarray  # int8 [A, T]
 
 
+def waymo_states(log: SimLog, length: np.ndarray) -> np.ndarray:
+    """Every FCD row in Waymo conventions: float32 [R, 6] box centre x, y, heading (rad, CCW from +x), vx, vy,
+    speed; ``length`` [A_all] per agent of the log (SUMO reports the front bumper)."""
+    yaw = np.radians(90.0 - log.angle)
+    half = length[log.agent].astype(np.float64) / 2
+    cx, cy = log.x - half * np.cos(yaw), log.y - half * np.sin(yaw)
+    heading = (yaw + np.pi) % (2 * np.pi) - np.pi
+    return np.stack([cx, cy, heading, log.speed * np.cos(heading), log.speed * np.sin(heading),
+                     log.speed], axis=1).astype(np.float32)
+
+
 class SceneBuilder:
     """Turns one simulation (log + map) into Scenes with balanced ego maneuvers."""
 
@@ -102,7 +113,7 @@ class SceneBuilder:
         vts = [by_id[v] for v in log.agent_vtype.tolist()]
         self.agent_type = np.array([vt.agent_type for vt in vts], np.int8)  # [A_all]
         self.agent_size = np.array([[vt.length, vt.width, vt.height] for vt in vts], np.float32)  # [A_all, 3]
-        self.rows_state = self._convert_rows()  # float32 [R, 6]: x, y, heading, vx, vy, speed
+        self.rows_state = waymo_states(log, self.agent_size[:, 0])  # float32 [R, 6]: x, y, heading, vx, vy, speed
         self.lane_map_id = np.array([net_map.lane_map_id.get(n, -1) for n in log.lane_names.tolist()] + [-1],
                                     np.int64)  # [L+1], last entry for code -1
         self.lane_dir = np.array([net_map.lane_conn_dir.get(n, 0) for n in log.lane_names.tolist()] + [0],
@@ -119,15 +130,6 @@ class SceneBuilder:
         self.lc_lateral = [self._lateral_motion(*row) for row in mv.tolist()]
         self.counts = dict.fromkeys(MANEUVERS, 0)
         self.ego_uses: dict[int, int] = {}
-
-    def _convert_rows(self) -> np.ndarray:
-        log = self.log
-        yaw = np.radians(90.0 - log.angle)
-        half = self.agent_size[log.agent, 0].astype(np.float64) / 2
-        cx, cy = log.x - half * np.cos(yaw), log.y - half * np.sin(yaw)
-        heading = (yaw + np.pi) % (2 * np.pi) - np.pi
-        return np.stack([cx, cy, heading, log.speed * np.cos(heading), log.speed * np.sin(heading),
-                         log.speed], axis=1).astype(np.float32)
 
     def _signal_codes(self) -> np.ndarray:
         m, f = self.map, self.log.num_frames

@@ -23,9 +23,9 @@ from arma.data.parallel import run_jobs
 from arma.data.scene import DT, NUM_STEPS
 from arma.data.split import ShardWriter, read_shard_summary, shard_dir, shard_done
 from arma.data.sumo.convert import MANEUVERS, SceneBuilder, WindowConfig
-from arma.data.sumo.demand import vehicle_types, write_routes
+from arma.data.sumo.demand import VehicleType, vehicle_types, write_routes
 from arma.data.sumo.map_build import build_net_map
-from arma.data.sumo.network import generate_net, parse_net, randomize_tls_offsets
+from arma.data.sumo.network import SumoNet, generate_net, parse_net, randomize_tls_offsets
 from arma.data.sumo.simulate import run_simulation
 
 NETWORK_KINDS = ("grid", "rand")
@@ -197,12 +197,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=work_root, prefix=f"shard-{job.index:05d}-") as tmp:
         work = Path(tmp)
-        net_path = generate_net(work / "net.net.xml", job.network.kind, job.network.lanes,
-                                job.network.random_lanes, job.network.seed, job.network.grid_junctions,
-                                job.network.grid_length, job.network.rand_iterations,
-                                job.network.rand_min_distance, job.network.rand_max_distance,
-                                d.network.junction_type, d.network.tls_guess_threshold,
-                                d.network.turnarounds, work)
+        net_path = build_network(job.network, d, work)
         stats, timing = simulate_network(
             net_path, d, job.sim_seed, work, out, f"sumo-{job.split}-{job.index:05d}", job.network.name,
             {"network_spec": asdict(job.network), "data_config": job.cfg_yaml})
@@ -210,17 +205,34 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     return {**stats, "timing": timing}
 
 
-def simulate_network(net_path: Path, d: DictConfig, sim_seed: int, work: Path, out: Path, scenario_prefix: str,
-                     network_name: str, extra_stats: dict[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:
-    """Demand, one simulation and the scenes cut from it for the network ``net_path`` (data config ``d``), written
-    as the shard ``out`` (its statistics: ``extra_stats`` plus counts); the network is copied to
-    ``<out>/../networks/<network_name>.net.xml``. Returns the shard statistics and the timing."""
+def build_network(spec: NetworkSpec, d: DictConfig, work: Path) -> Path:
+    """The network of ``spec`` (data config ``d``) generated in ``work``; returns its path."""
+    return generate_net(work / "net.net.xml", spec.kind, spec.lanes, spec.random_lanes, spec.seed,
+                        spec.grid_junctions, spec.grid_length, spec.rand_iterations, spec.rand_min_distance,
+                        spec.rand_max_distance, d.network.junction_type, d.network.tls_guess_threshold,
+                        d.network.turnarounds, work)
+
+
+def network_demand(net_path: Path, d: DictConfig, sim_seed: int, work: Path
+                   ) -> tuple[SumoNet, list[VehicleType], dict[str, int], np.random.Generator]:
+    """One simulation's signal offsets (written into ``net_path``) and demand (``work/trips.rou.xml``), drawn
+    from ``sim_seed``. Returns the parsed network, the vehicle types, the trip counts per kind and the random stream,
+    which the scene cutting continues."""
     rng = np.random.default_rng(sim_seed)
     randomize_tls_offsets(net_path, rng)
     net = parse_net(net_path)
     vtypes = vehicle_types(d.demand.vehicle_types, d.demand.pedestrian)
     trips = write_routes(work / "trips.rou.xml", net, vtypes, d.sim.duration, d.demand.vehicle_period,
                          d.demand.pedestrian_period, d.demand.uturn_fraction, rng)
+    return net, vtypes, trips, rng
+
+
+def simulate_network(net_path: Path, d: DictConfig, sim_seed: int, work: Path, out: Path, scenario_prefix: str,
+                     network_name: str, extra_stats: dict[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:
+    """Demand, one simulation and the scenes cut from it for the network ``net_path`` (data config ``d``), written
+    as the shard ``out`` (its statistics: ``extra_stats`` plus counts); the network is copied to
+    ``<out>/../networks/<network_name>.net.xml``. Returns the shard statistics and the timing."""
+    net, vtypes, trips, rng = network_demand(net_path, d, sim_seed, work)
     t_sim = time.perf_counter()
     log = run_simulation(net, work / "trips.rou.xml", work, d.sim.duration, d.sim.step_length,
                          d.sim.lateral_resolution, sim_seed)

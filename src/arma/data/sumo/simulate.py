@@ -9,6 +9,7 @@ degrees); :mod:`arma.data.sumo.convert` turns them into Waymo conventions.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,31 +50,68 @@ def tls_additional(net: SumoNet, path: Path, dest: str) -> None:
     path.write_text("<additional>\n" + "\n".join(events) + "\n</additional>\n")
 
 
-def run_simulation(net: SumoNet, routes: Path, work_dir: Path, end: float, step_length: float,
-                   lateral_resolution: float, seed: int) -> SimLog:
-    """Simulate ``[0, end)`` s and parse the outputs."""
-    add = work_dir / "tls.add.xml"
-    tls_additional(net, add, "tls.xml")
-    args = ["-n", str(net.path.resolve()), "-r", str(routes.resolve()), "-a", add.name,
-            "--step-length", f"{step_length}", "--lateral-resolution", f"{lateral_resolution}",
-            "--begin", "0", "--end", f"{end}", "--seed", str(seed),
-            "--fcd-output", "fcd.parquet", "--fcd-output.attributes", "x,y,angle,type,speed,lane",
-            "--lanechange-output", "lc.xml", "--lanechange-output.started", "--lanechange-output.ended",
+# Saved states keep SUMO's random streams and persons, with enough digits that a reload with the run's own seed
+# continues the run (SUMO's default precision of 2 digits would move every vehicle).
+STATE_OPTIONS = ("--save-state.precision", "8", "--save-state.transportables", "--save-state.rng")
+
+
+def sumo_args(net: SumoNet, routes: Path, step_length: float, lateral_resolution: float, seed: int) -> list[str]:
+    """Options every simulation of a network shares: network, demand, time step, sublane model, random seed."""
+    return ["-n", str(net.path.resolve()), "-r", str(routes.resolve()),
+            "--step-length", f"{step_length}", "--lateral-resolution", f"{lateral_resolution}", "--seed", str(seed),
+            "--fcd-output.attributes", "x,y,angle,type,speed,lane",
             "--ignore-route-errors", "true", "--no-step-log", "true", "--no-warnings", "true",
             "--time-to-teleport", "-1", "--collision.action", "warn", "--threads", "1"]
+
+
+def state_file(time: float) -> str:
+    """Name of the state saved at ``time`` s (in the simulation's work folder)."""
+    return f"state_{time:.1f}.xml"
+
+
+def run_simulation(net: SumoNet, routes: Path, work_dir: Path, end: float, step_length: float,
+                   lateral_resolution: float, seed: int, save_states: Sequence[float] = ()) -> SimLog:
+    """Simulate ``[0, end)`` s and parse the outputs; ``save_states``: times whose full state is saved as
+    :func:`state_file` (the state after the last step before that time, see :func:`resimulate`)."""
+    add = work_dir / "tls.add.xml"
+    tls_additional(net, add, "tls.xml")
+    args = [*sumo_args(net, routes, step_length, lateral_resolution, seed), "-a", add.name,
+            "--begin", "0", "--end", f"{end}", "--fcd-output", "fcd.parquet",
+            "--lanechange-output", "lc.xml", "--lanechange-output.started", "--lanechange-output.ended"]
+    if save_states:
+        args += ["--save-state.times", ",".join(f"{t:.1f}" for t in save_states),
+                 "--save-state.files", ",".join(state_file(t) for t in save_states), *STATE_OPTIONS]
     run_sumo_tool("sumo", args, work_dir)
     for name in ("fcd.parquet", "lc.xml"):
         if not (work_dir / name).is_file():
             raise SumoError(f"sumo finished but wrote no {name} in {work_dir}")
     num_frames = int(round(end / step_length))
-    log = _read_fcd(work_dir / "fcd.parquet", step_length, num_frames)
+    log = read_fcd(work_dir / "fcd.parquet", step_length, num_frames)
     log.lc_events, log.lc_maneuvers = _read_lane_changes(work_dir / "lc.xml", log, step_length)
     tls_file = work_dir / "tls.xml"
     log.tls_states = _read_tls_states(tls_file, step_length, num_frames) if net.tls else {}
     return log
 
 
-def _read_fcd(path: Path, step_length: float, num_frames: int) -> SimLog:
+def resimulate(net: SumoNet, routes: Path, work_dir: Path, time: float, frames: int, step_length: float,
+               lateral_resolution: float, seed: int) -> SimLog:
+    """Continue the run from its state saved at ``time`` for ``frames`` steps with the random seed ``seed``.
+
+    The state holds the agents after frame ``round(time / step_length) - 1``; the log's frames are the next
+    ``frames`` (frame numbers of the original run). With the original run's seed the reload replays that run
+    (the saved random streams are advanced as far as the run had drawn them); another seed draws another future.
+    """
+    out = f"fcd_{time:.1f}_{seed}.parquet"
+    args = [*sumo_args(net, routes, step_length, lateral_resolution, seed), "--load-state", state_file(time),
+            "--begin", f"{time:.1f}", "--end", f"{time + frames * step_length:.1f}", "--fcd-output", out]
+    run_sumo_tool("sumo", args, work_dir)
+    log = read_fcd(work_dir / out, step_length, int(round(time / step_length)) + frames)
+    (work_dir / out).unlink()
+    return log
+
+
+def read_fcd(path: Path, step_length: float, num_frames: int) -> SimLog:
+    """The floating-car data (Parquet) of frames ``< num_frames``, without lane changes or signal states."""
     table = _strip_prefixes(pq.read_table(path))
     table = table.filter(pc.is_valid(table["id"]))  # empty time steps have a row without agent
     frame = np.rint(table["timestep_time"].to_numpy() / step_length).astype(np.int64)
