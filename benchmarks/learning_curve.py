@@ -142,7 +142,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=None, help="optimizer steps (with --reference / --against)")
     p.add_argument("--reference", action="store_true", help="fast path vs speed.compile=false at the same steps")
     p.add_argument("--against", action="append", default=[], help="override compared at the same steps (with --steps)")
-    p.add_argument("--keep", default=None, help="folder for the runs (kept, e.g. for token_predictability.py --ckpt; default: a temporary one)")
+    p.add_argument("--keep", default=None, help="folder for the runs (kept: a temporary one by default)")
     p.add_argument("--out", default=str(ROOT / "outputs" / "benchmarks" / "learning_curve.png"))
     args = p.parse_args()
     overrides = [a for a in args.args if "=" in a]
