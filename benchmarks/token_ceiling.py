@@ -150,6 +150,31 @@ def val_shares(data: Path, scenes: int) -> tuple[dict[str, float], float]:
     return {g: float(m.mean()) for g, m in groups(val).items()}, float((val["prev"] == val["target"]).mean())
 
 
+def report(columns: dict[str, np.ndarray], rows: dict[str, np.ndarray], shares: dict[str, float]
+           ) -> tuple[float, float]:
+    """Print each group's mean of every column and its bound, then the val-weighted total; returns the total
+    bound (held out, plug-in)."""
+    print(f"{'group':<18} {'share':>6} {'frames':>6} " + " ".join(f"{c:>12}" for c in columns)
+          + f" {'bound held':>10} {'bound plug':>10}")
+    weighted = dict.fromkeys([*columns, "held out", "plug-in"], 0.0)
+    covered = 0.0
+    for name, mask in rows.items():
+        if name == "all" or not mask.any():
+            continue
+        mean = {c: float(v[mask].mean()) for c, v in columns.items()}
+        for k in ("held out", "plug-in"):  # within 1 - replay of the sampled distribution's best share
+            mean[k] = min(1.0, mean[f"tok {k}"] + 1 - mean["tok replay"], mean[f"acc {k}"] + 1 - mean["acc replay"])
+        covered += shares[name]
+        for c in weighted:
+            weighted[c] += shares[name] * mean[c]
+        print(f"{name:<18} {shares[name]:6.3f} {int(mask.sum()):6d} " + " ".join(
+            f"{mean[c]:{12 if c in columns else 10}.3f}" for c in weighted))
+    total = {c: v / covered for c, v in weighted.items()}
+    print(f"{'all (val-weighted)':<18} {covered:6.3f} {sum(int(m.sum()) for n, m in rows.items() if n != 'all'):6d} "
+          + " ".join(f"{total[c]:{12 if c in columns else 10}.3f}" for c in weighted))
+    return total["held out"], total["plug-in"]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--split", default="val", help="data=sumo split whose networks are simulated")
@@ -176,29 +201,13 @@ def main() -> None:
     acc = estimates({k: r[k] // n_yaw for k in ("own", "replay", "samples")}, int(r["samples"].max()) // n_yaw + 1)
     columns = {"repeat prev": r["previous"] == r["own"],
                **{f"tok {k}": v for k, v in token.items()}, **{f"acc {k}": v for k, v in acc.items()}}
-    mc_groups = groups({"target": r["own"], "type": r["type"], "moving": r["moving"]})
     shares, val_repeat = val_shares(Path(args.data), args.val)
     print(f"{len(shards)} {args.split} networks x {len(times)} instants x {args.samples} futures: "
           f"{r['own'].size} agent-frames ({r['dropped'][0]} of {r['dropped'][1]} dropped: not valid over the window "
           "in every future, or no previous token)")
-    print(f"{'group':<18} {'share':>6} {'frames':>6} " + " ".join(f"{c:>12}" for c in columns)
-          + f" {'bound held':>10} {'bound plug':>10}")
-    total = dict.fromkeys(("held out", "plug-in"), 0.0)
-    covered = 0.0
-    for name, mask in mc_groups.items():
-        if name == "all" or not mask.any():
-            continue
-        mean = {c: float(v[mask].mean()) for c, v in columns.items()}
-        bounds = {k: min(1.0, mean[f"tok {k}"] + 1 - mean["tok replay"],
-                         mean[f"acc {k}"] + 1 - mean["acc replay"]) for k in total}
-        covered += shares[name]
-        for k in total:
-            total[k] += shares[name] * bounds[k]
-        print(f"{name:<18} {shares[name]:6.3f} {int(mask.sum()):6d} " + " ".join(f"{m:12.3f}" for m in mean.values())
-              + f" {bounds['held out']:10.3f} {bounds['plug-in']:10.3f}")
-    held, plug = total["held out"] / covered, total["plug-in"] / covered
-    print(f"val-weighted over {covered:.3f} of the val frames: bound {held:.3f} (held out) to {plug:.3f} (plug-in); "
-          f"val repeat-previous {val_repeat:.3f}, the quality gate asks {val_repeat + 0.10:.3f}")
+    held, plug = report(columns, groups({"target": r["own"], "type": r["type"], "moving": r["moving"]}), shares)
+    print(f"bound {held:.3f} (held out) to {plug:.3f} (plug-in); val repeat-previous {val_repeat:.3f}, the quality "
+          f"gate asks {val_repeat + 0.10:.3f}")
 
 if __name__ == "__main__":
     main()

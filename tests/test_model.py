@@ -159,9 +159,10 @@ def assert_causal(cfg: ModelConfig, batch: ModelBatch, t: int) -> None:
         assert (out[name][:, :, t + 1:] - ref[name][:, :, t + 1:]).abs().max() > 1e-4, name
 
 
-def test_previous_token_input_keeps_invariance_and_causality(scene: tuple[ModelConfig, ModelBatch]) -> None:
-    """``model.prev_token``: still SE(2)-invariant and causal, and the embedding is read."""
-    cfg, batch = tiny_cfg(**PREV_TOKEN), scene[1]
+@pytest.mark.parametrize("lags", [1, 2])
+def test_previous_token_input_keeps_invariance_and_causality(scene: tuple[ModelConfig, ModelBatch], lags: int) -> None:
+    """``model.prev_token`` (and ``prev_token_lags``): still SE(2)-invariant and causal, and the embeddings are read."""
+    cfg, batch = tiny_cfg(**PREV_TOKEN, prev_token_lags=lags), scene[1]
     nets, meta = models(cfg), meta_labels(batch, cfg.d_c)
     ref = all_outputs(*nets, batch, meta)
     moved = all_outputs(*nets, se2(batch, angle=-0.7, shift=(-40.0, 95.0)), meta)
@@ -172,9 +173,12 @@ def test_previous_token_input_keeps_invariance_and_causality(scene: tuple[ModelC
     read = nets[0].agent_encoder.previous.tokens(agent_features(batch.agent_state, batch.agent_size,
                                                                 batch.agent_valid, cfg.dt))
     assert len(read[keys].unique()) >= 6  # the random scene reaches many of the 13 rows
-    with torch.no_grad():
-        nets[0].agent_encoder.previous.embed.weight.zero_()
-    assert (all_outputs(*nets, batch, meta)["found"] - ref["found"]).abs().max() > 1e-3
+    for table in (nets[0].agent_encoder.previous.embed, *nets[0].agent_encoder.previous.earlier):
+        with torch.no_grad():
+            table.weight.zero_()
+        out = all_outputs(*nets, batch, meta)["found"]
+        assert (out - ref["found"]).abs().max() > 1e-3
+        ref["found"] = out
 
 
 def test_meta_prediction_reads_only_past_labels(scene: tuple[ModelConfig, ModelBatch]) -> None:

@@ -88,10 +88,11 @@ def test_cached_matches_full_recompute_with_injections(any_nets: tuple, batch: M
     assert torch.equal(cached.tokens, full.tokens) and torch.equal(cached.meta_actions, full.meta_actions)
 
 
-def test_previous_token_input_reads_the_sampled_tokens(batch: ModelBatch) -> None:
+@pytest.mark.parametrize("lags", [1, 2])
+def test_previous_token_input_reads_the_sampled_tokens(batch: ModelBatch, lags: int) -> None:
     """With ``model.prev_token`` the token read off frame t + 1 of a rollout is the one sampled at t, and the
-    cached rollout (injected, predicted meta-actions) is still the full recompute."""
-    cfg = dataclasses.replace(CFG, **PREV_TOKEN)
+    cached rollout (injected, predicted meta-actions) is still the full recompute (also with earlier tokens)."""
+    cfg = dataclasses.replace(CFG, **PREV_TOKEN, prev_token_lags=lags)
     torch.manual_seed(0)
     found = FoundationModel(cfg)
     nets = (found, MetaActionPredictor(cfg), random_injector(cfg))

@@ -26,7 +26,7 @@ ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for 
 KEY_PREFIX = "model"
 MODEL_KINDS = ("arma", "regression")
 # model.* keys added after the first checkpoints: what a run saved without them was built with
-LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False}
+LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False, "prev_token_lags": 1}
 
 
 def _default_bins(axis: str) -> tuple[float, ...]:
@@ -61,6 +61,7 @@ class ModelConfig:
     dropout: float = 0.0  # the CPU default; the paper's 0.1 in experiment=paper
     agent_feature_frequencies: int = 8  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
     prev_token: bool = True  # embed the control token between the previous and the current frame as an input
+    prev_token_lags: int = 1  # with prev_token: the tokens of the last prev_token_lags frames, one table each
     acc_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("acc"))  # token grid
     yaw_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("yaw"))  # (m/s², rad/s)
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
@@ -86,6 +87,7 @@ class ModelConfig:
         _require("map_neighbors", self.map_neighbors, self.map_neighbors >= 0, "must be >= 0")
         _require("agent_feature_frequencies", self.agent_feature_frequencies, self.agent_feature_frequencies >= 0,
                  "must be >= 0")
+        _require("prev_token_lags", self.prev_token_lags, self.prev_token_lags >= 1, "must be a positive integer")
         _require("kind", self.kind, self.kind in MODEL_KINDS, f"must be one of {list(MODEL_KINDS)}")
         _require("num_modes", self.num_modes, self.num_modes >= 1, "must be a positive integer")
         _require("future_frames", self.future_frames,
@@ -112,6 +114,11 @@ class ModelConfig:
                  not self.prev_token or len(self.acc_bins) * len(self.yaw_bins) == self.d_a,
                  f"needs len(model.acc_bins) * len(model.yaw_bins) = model.d_a={self.d_a} "
                  f"(got {len(self.acc_bins)} * {len(self.yaw_bins)})")
+
+    @property
+    def frames_before(self) -> int:
+        """Frames before the first encoded one that the agent encoder reads (finite differences, earlier tokens)."""
+        return self.prev_token_lags if self.prev_token else 1
 
     @property
     def head_dim(self) -> int:

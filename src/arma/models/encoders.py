@@ -47,11 +47,13 @@ def fourier_features(features: Tensor, frequencies: int) -> Tensor:
 
 
 class PreviousToken(nn.Module):
-    """Embedding of the control token that led from the previous frame to the current one (``model.prev_token``).
+    """Embedding of the control token that led from the previous frame to the current one (``model.prev_token``),
+    plus, with ``model.prev_token_lags`` = L > 1, one embedding each of the L - 1 tokens before it.
 
     The token is read off the agent features (the vocabulary's nearest grid point of the acceleration and yaw
     rate), so it needs no input beyond the states and is exactly the token the states were rolled out with,
-    wherever the speed was not clamped at 0 within the step; frames without a previous frame get their own row.
+    wherever the speed was not clamped at 0 within the step; frames without a previous frame get their own row,
+    as do earlier tokens from before the frames given.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -59,6 +61,7 @@ class PreviousToken(nn.Module):
         self.vocab = ActionVocab(torch.tensor(cfg.acc_bins), torch.tensor(cfg.yaw_bins), persistent=False)
         self.none = cfg.d_a
         self.embed = nn.Embedding(cfg.d_a + 1, cfg.d_model)
+        self.earlier = nn.ModuleList(nn.Embedding(cfg.d_a + 1, cfg.d_model) for _ in range(cfg.prev_token_lags - 1))
 
     def tokens(self, features: Tensor) -> Tensor:
         """features [..., 7] (AGENT_FEATURES) -> [...] long, d_a where there is no previous frame."""
@@ -66,8 +69,13 @@ class PreviousToken(nn.Module):
         return torch.where(features[..., _HAS_PREVIOUS] > 0.5, token, self.none)
 
     def forward(self, features: Tensor) -> Tensor:
-        """features [..., 7] -> [..., D]."""
-        return self.embed(self.tokens(features))
+        """features [B, N, F, 7] -> [B, N, F, D]."""
+        token = self.tokens(features)  # [B, N, F]
+        out = self.embed(token)
+        for lag, table in enumerate(self.earlier, start=1):  # the token lag frames before the previous one
+            none = token.new_full((*token.shape[:-1], min(lag, token.shape[-1])), self.none)
+            out = out + table(torch.cat((none, token[..., :-lag]), dim=-1)[..., -token.shape[-1]:])
+        return out
 
 
 class AgentEncoder(nn.Module):

@@ -38,13 +38,14 @@ class FoundationModel(nn.Module):
                                       _zero_where_not(batch.map_pose, real[..., None]), real)
 
     def encode_frames(self, batch: ModelBatch, start: int, stop: int, ctx: MapContext | None = None) -> Tensor:
-        """T_env of frames [start, stop) -> [B, N, stop - start, D] (reads frame start - 1 for differences)."""
+        """T_env of frames [start, stop) -> [B, N, stop - start, D] (reads frame start - 1 for differences, and
+        further back for ``model.prev_token_lags``)."""
         ctx = self.encode_map(batch) if ctx is None else ctx
-        first = max(start - 1, 0)
+        first = max(start - self.cfg.frames_before, 0)
         keys = batch.agent_keys()[:, :, first:stop]  # [B, N, F + skip]
         state = _zero_where_not(batch.agent_state[:, :, first:stop], keys[..., None])  # invalid may hold NaN
         size = _zero_where_not(batch.agent_size, batch.agent_mask[..., None])
-        skip = start - first  # 1 when the previous frame was read for finite differences
+        skip = start - first  # frames read before start (finite differences, earlier tokens)
         tokens = self.agent_encoder(state, size, batch.agent_type, keys)[:, :, skip:]  # [B, N, F, D]
         return self.fusion(tokens, state[:, :, skip:, :POSE_DIMS], keys[:, :, skip:],
                            batch.map_signal[:, start:stop], ctx)
