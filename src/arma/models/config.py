@@ -61,7 +61,7 @@ class ModelConfig:
     dropout: float = 0.0  # the CPU default; the paper's 0.1 in experiment=paper
     agent_feature_frequencies: int = 8  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
     prev_token: bool = True  # embed the control token between the previous and the current frame as an input
-    prev_token_lags: int = 1  # with prev_token: the tokens of the last prev_token_lags frames, one table each
+    prev_token_lags: int = 8  # with prev_token: the tokens of the last prev_token_lags frames, one table each
     acc_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("acc"))  # token grid
     yaw_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("yaw"))  # (m/s², rad/s)
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)
