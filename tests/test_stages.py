@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -105,6 +106,19 @@ def test_default_foundation_is_the_newest_matching_finished_run(foundation: Path
     assert newest_foundation_run(logs.parent, "sumo_tiny", model) == logs / "newer" / "checkpoints" / "last.ckpt"
     assert newest_foundation_run(logs.parent, "sumo", model) is None
     assert newest_foundation_run(logs.parent, "sumo_tiny", {**model, "d_model": 32}) is None
+    assert model["prev_token"] and model["prev_token_lags"] > 1
+    assert newest_foundation_run(logs.parent, "sumo_tiny", {**model, "prev_token_lags": 1}) is None  # other weights
+    plain = logs / "plain"  # the newest run: no previous-token input, saved before prev_token_lags existed
+    shutil.copytree(logs / "newer", plain)
+    cfg = OmegaConf.load(plain / "config_resolved.yaml")
+    cfg.model.prev_token = False
+    del cfg.model["prev_token_lags"]
+    OmegaConf.save(cfg, plain / "config_resolved.yaml")
+    for lags in (1, model["prev_token_lags"]):  # without the input its lags shape nothing
+        query = {**model, "prev_token": False, "prev_token_lags": lags}
+        assert newest_foundation_run(logs.parent, "sumo_tiny", query) == plain / "checkpoints" / "last.ckpt"
+    assert newest_foundation_run(logs.parent, "sumo_tiny", model) == logs / "newer" / "checkpoints" / "last.ckpt"
+    shutil.rmtree(plain)
     run = meta_run.parent / "picked"
     proc = _train(sumo_tiny_root, run, "stage=meta", "trainer.limit_train_batches=0", check=False)
     assert proc.returncode != 0  # the picked checkpoint is a fake: the error names it

@@ -46,8 +46,17 @@ def _matches(run_dir: Path, data_name: str, model: Mapping[str, Any]) -> bool:
         return False
     if "fit" not in json.loads(metrics_path.read_text()):
         return False
-    theirs = cfg.get("model", {})
-    return all(theirs.get(k, LEGACY_DEFAULTS.get(k)) == model.get(k) for k in FOUNDATION_KEYS if k in model)
+    keys = [k for k in FOUNDATION_KEYS if k in model]
+    return foundation_shape(cfg.get("model", {}), keys) == foundation_shape(model, keys)
+
+
+def foundation_shape(model: Mapping[str, Any], keys: Sequence[str] = FOUNDATION_KEYS) -> dict[str, Any]:
+    """The ``keys`` of a model config that shape the foundation's weights (a key the config predates: its legacy
+    default); without the previous-token input its lags shape nothing and are left out."""
+    shape = {k: model.get(k, LEGACY_DEFAULTS.get(k)) for k in keys}
+    if not shape.get("prev_token", True):
+        shape.pop("prev_token_lags", None)
+    return shape
 
 
 def newest_foundation_run(search_root: Path, data_name: str, model: Mapping[str, Any]) -> Path | None:
