@@ -71,10 +71,11 @@ class PreviousToken(nn.Module):
     def forward(self, features: Tensor) -> Tensor:
         """features [B, N, F, 7] -> [B, N, F, D]."""
         token = self.tokens(features)  # [B, N, F]
+        frames, earlier = token.shape[-1], len(self.earlier)
+        padded = torch.cat((token.new_full((*token.shape[:-1], earlier), self.none), token), dim=-1)  # [B, N, L-1+F]
         out = self.embed(token)
         for lag, table in enumerate(self.earlier, start=1):  # the token lag frames before the previous one
-            none = token.new_full((*token.shape[:-1], min(lag, token.shape[-1])), self.none)
-            out = out + table(torch.cat((none, token[..., :-lag]), dim=-1)[..., -token.shape[-1]:])
+            out = out + table(padded[..., earlier - lag:earlier - lag + frames])
         return out
 
 
