@@ -39,7 +39,7 @@ from arma.data.sumo.convert import waymo_states
 from arma.data.sumo.network import SumoNet
 from arma.data.sumo.prepare import ShardJob, build_network, network_demand, shard_jobs
 from arma.data.sumo.simulate import SimLog, resimulate, run_simulation
-from arma.kinematics import ActionVocab, infer_actions, tokens_config
+from arma.kinematics import ActionVocab, TokensConfig, infer_actions, tokens_config
 from arma.kinematics.tracks import AgentTracks
 from arma.training.dataset import CacheDataset
 
@@ -83,17 +83,30 @@ def lengths_of(log: SimLog, lengths: dict[str, float]) -> np.ndarray:
     return np.array([lengths[v] for v in log.agent_vtype.tolist()], np.float64)
 
 
-def instant(job: CeilingJob, d: DictConfig, work: Path, net: SumoNet, base: SimLog, lengths: dict[str, float],
-            kinds: dict[str, int], time: float) -> dict[str, np.ndarray]:
+@dataclass
+class BaseRun:
+    """One network's simulation with its saved states, and what every instant reads of it."""
+
+    net: SumoNet
+    work: Path  # the folder holding its demand and state files
+    log: SimLog
+    states: np.ndarray  # [R, 6] waymo_states of every row of the log
+    lengths: dict[str, float]  # per vehicle type
+    kinds: dict[str, int]  # AgentType code per vehicle type
+    tokens: TokensConfig
+    vocab: ActionVocab
+
+
+def instant(job: CeilingJob, d: DictConfig, run: BaseRun, time: float) -> dict[str, np.ndarray]:
     """Tokens at one saved instant: the run's own, the replay's and the samples', for agents valid throughout."""
     dt, lat = float(d.sim.step_length), float(d.sim.lateral_resolution)
     now = int(round(time / dt)) - 1  # the state holds the agents after this frame
     seeds = [job.shard.sim_seed] + [job.shard.sim_seed + 1 + k for k in range(job.samples)]
-    futures = [resimulate(net, work / ROUTES, work, time, FUTURE, dt, lat, s) for s in seeds]
+    futures = [resimulate(run.net, run.work / ROUTES, run.work, time, FUTURE, dt, lat, s) for s in seeds]
+    base, lengths = run.log, run.lengths
     rows = slice(base.frame_start[now], base.frame_start[now + 1])
     names = base.agent_names[base.agent[rows]].tolist()
-    base_states = waymo_states(base, lengths_of(base, lengths))
-    past, past_valid = dense(base, base_states, names, now - HISTORY, HISTORY + 1 + FUTURE)  # [M, T, 6]
+    past, past_valid = dense(base, run.states, names, now - HISTORY, HISTORY + 1 + FUTURE)  # [M, T, 6]
     runs, runs_valid = [past], [past_valid]
     for log in futures:
         s, v = dense(log, waymo_states(log, lengths_of(log, lengths)), names, now + 1, FUTURE)
@@ -101,10 +114,8 @@ def instant(job: CeilingJob, d: DictConfig, work: Path, net: SumoNet, base: SimL
         runs_valid.append(np.concatenate((past_valid[:, :HISTORY + 1], v), axis=1))
     states, valid = np.stack(runs), np.stack(runs_valid)  # [2 + K, M, T, 6], [2 + K, M, T]
     keep = valid.all(axis=(0, 2))  # valid over the whole window in the run and in every future
-    agent_kind = np.array([kinds[v] for v in base.agent_vtype[base.agent[rows]].tolist()])
-    cfg = tokens_config(OmegaConf.create(job.tokens_yaml))
-    vocab = ActionVocab.from_config(cfg.vocab)
-    labels = infer_actions(tracks(states[:, keep], valid[:, keep], agent_kind[keep]), vocab, cfg)
+    agent_kind = np.array([run.kinds[v] for v in base.agent_vtype[base.agent[rows]].tolist()])
+    labels = infer_actions(tracks(states[:, keep], valid[:, keep], agent_kind[keep]), run.vocab, run.tokens)
     tokens = labels.tokens[:, :, HISTORY]  # [2 + K, M'] the token from the instant to the next frame
     previous = labels.tokens[0, :, HISTORY - 1]  # [M']
     scored = (tokens >= 0).all(0) & (previous >= 0)  # as the trivial baselines: a token and a previous one
@@ -125,8 +136,10 @@ def run_network(job: CeilingJob) -> dict[str, np.ndarray]:
         base = run_simulation(net, work / ROUTES, work, end, float(d.sim.step_length), float(d.sim.lateral_resolution),
                               job.shard.sim_seed, save_states=job.times)
         lengths = {vt.id: vt.length for vt in vtypes}
-        kinds = {vt.id: int(vt.agent_type) for vt in vtypes}
-        parts = [instant(job, d, work, net, base, lengths, kinds, t) for t in job.times]
+        tokens = tokens_config(OmegaConf.create(job.tokens_yaml))
+        run = BaseRun(net, work, base, waymo_states(base, lengths_of(base, lengths)), lengths,
+                      {vt.id: int(vt.agent_type) for vt in vtypes}, tokens, ActionVocab.from_config(tokens.vocab))
+        parts = [instant(job, d, run, t) for t in job.times]
     return {k: np.concatenate([p[k] for p in parts], axis=-1) if k != "dropped" else sum(p[k] for p in parts)
             for k in parts[0]}
 
