@@ -109,11 +109,16 @@ def plot(points: list[dict[str, float]], baselines: dict[str, float], out: Path,
     plt.close(fig)
 
 
+def run_folder(keep: str | None) -> contextlib.AbstractContextManager[str]:
+    """Where the runs go: ``keep`` (kept) when given, else a temporary folder."""
+    return contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory(prefix="arma-curve-")
+
+
 def same_steps(overrides: list[str], steps: int, val_every: int, against: list[str], name: str,
                keep: str | None = None) -> None:
     """Val CE and accuracy after the same optimizer steps: the overrides (``base``) against the overrides plus
     ``against`` (``name``); the two run directories go under ``keep`` when given (else a temporary folder)."""
-    with (contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory(prefix="arma-curve-")) as tmp:
+    with run_folder(keep) as tmp:
         runs = {"base": overrides, name: [*overrides, *against]}
         for key, o in runs.items():
             train(o, 24 * 60, val_every, Path(tmp) / key, steps)
@@ -153,7 +158,7 @@ def main() -> None:
         against, name = (["speed.compile=false"], "reference") if args.reference else (args.against, "other")
         same_steps(overrides, args.steps, args.val_every, against, name, args.keep)
         return
-    with (contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory(prefix="arma-curve-")) as tmp:
+    with run_folder(args.keep) as tmp:
         run = Path(tmp) / "run"
         train(overrides, minutes, args.val_every, run)
         cfg = OmegaConf.load(run / "config_resolved.yaml")
