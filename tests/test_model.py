@@ -20,7 +20,7 @@ from arma.models import (
     model_config,
 )
 from arma.models.checkpoint import load_trained
-from arma.models.encoders import agent_features
+from arma.models.encoders import LEADER_RANGE, agent_features, leader_features
 from arma.models.fusion import nearest_map_tokens
 from arma.models.random_batch import RandomSceneSizes, random_batch
 from arma.models.rope import pair_geometry, pose_scores, rope_1d, rope_2d
@@ -179,6 +179,46 @@ def test_previous_token_input_keeps_invariance_and_causality(scene: tuple[ModelC
         out = all_outputs(*nets, batch, meta)["found"]
         assert (out - ref["found"]).abs().max() > 1e-3
         ref["found"] = out
+
+
+def _line_scene(angle: float, shift: tuple[float, float]) -> tuple[torch.Tensor, torch.Tensor]:
+    """One frame: agent 0 heading along +x at 10 m/s; 1 ahead in its lane, 2 nearer but a lane over, 3 behind,
+    4 nearer still in the lane but facing it; the whole placed at ``angle`` and ``shift``. -> state, size."""
+    c, s = math.cos(angle), math.sin(angle)
+    local = torch.tensor([[0.0, 0.0, 0.0, 10.0], [20.0, 0.4, 0.1, 8.0], [10.0, 3.5, 0.0, 9.0],
+                          [-10.0, 0.0, 0.0, 10.0], [8.0, -0.2, math.pi, 5.0]], dtype=torch.float64)
+    x = c * local[:, 0] - s * local[:, 1] + shift[0]
+    y = s * local[:, 0] + c * local[:, 1] + shift[1]
+    state = torch.stack((x, y, local[:, 2] + angle, local[:, 3]), dim=-1)[None, :, None]  # [1, 5, 1, 4]
+    size = torch.tensor([[4.5, 1.8, 1.5]] * 5, dtype=torch.float64)[None]
+    return state, size
+
+
+@pytest.mark.parametrize(("angle", "shift"), [(0.0, (0.0, 0.0)), (2.4, (-30.0, 55.0))])
+def test_leader_is_the_nearest_laterally_overlapping_agent_ahead(angle: float, shift: tuple[float, float]) -> None:
+    state, size = _line_scene(angle, shift)
+    valid = torch.ones(1, 5, 1, dtype=torch.bool)
+    acceleration = torch.tensor([0.0, -2.0, 1.0, 0.0, 0.0], dtype=torch.float64)[None, :, None]
+    out = leader_features(state, size, valid, acceleration)[0, :, 0]  # [5, 4]
+    gap = 20.0 - 4.5  # bumper to bumper
+    torch.testing.assert_close(out[0], torch.tensor([gap, 10.0 - 8.0 * math.cos(0.1), -2.0, 1.0],
+                                                    dtype=torch.float64))
+    assert out[3, 3] == 1.0 and abs(out[3, 0] - (10.0 - 4.5)) < 1e-9  # agent 3 follows agent 0
+    assert out[1, 3] == 0.0 and out[1, 0] == LEADER_RANGE  # nobody ahead of agent 1
+    valid[0, 1, 0] = False  # the leader leaves: none is left in the lane ahead
+    torch.testing.assert_close(leader_features(state, size, valid, acceleration)[0, 0, 0],
+                               torch.tensor([LEADER_RANGE, 0.0, 0.0, 0.0], dtype=torch.float64))
+
+
+def test_leader_features_are_se2_invariant_and_found_in_a_dense_scene() -> None:
+    batch = random_batch(RandomSceneSizes(scenes=2, agents=16, frames=6, extent=12.0), seed=5).cast(torch.float64)
+    moved = se2(batch, angle=1.3, shift=(70.0, -20.0))
+    acceleration = torch.randn(batch.agent_valid.shape, dtype=torch.float64)
+    ref = leader_features(batch.agent_state, batch.agent_size, batch.agent_valid, acceleration)
+    out = leader_features(moved.agent_state, moved.agent_size, moved.agent_valid, acceleration)
+    keys = batch.agent_valid
+    assert ref[..., 3][keys].mean() > 0.2  # many agent-frames have a leader
+    torch.testing.assert_close(out[keys], ref[keys], atol=1e-9, rtol=0)
 
 
 def test_meta_prediction_reads_only_past_labels(scene: tuple[ModelConfig, ModelBatch]) -> None:
@@ -379,16 +419,19 @@ def test_pairwise_position_heads_equal_factorised_rope_2d_for_unrotated_queries(
 
 
 def test_checkpoint_saved_before_prev_token_loads_without_it(tmp_path: Path) -> None:
-    """A checkpoint whose model config predates ``model.prev_token`` is rebuilt as it was trained (no embedding)."""
-    cfg = tiny_cfg()
+    """A checkpoint whose model config predates ``model.prev_token`` and ``model.leader_features`` is rebuilt as it
+    was trained (no embedding, no leader features)."""
+    cfg = tiny_cfg(leader_features=False)
     torch.manual_seed(0)
     model = FoundationModel(cfg).eval()
-    saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("prev_token", "acc_bins", "yaw_bins")}
+    saved = {k: v for k, v in dataclasses.asdict(cfg).items()
+             if k not in ("prev_token", "leader_features", "acc_bins", "yaw_bins")}
     path = tmp_path / "old.ckpt"
     torch.save({"hyper_parameters": {"name": "foundation", "model": saved},
                 "state_dict": {f"foundation.{k}": v for k, v in model.state_dict().items()}}, path)
     nets = load_trained(path)
     batch = random_batch(SIZES, seed=3)
     assert not nets.cfg.prev_token and nets.foundation.agent_encoder.previous is None
+    assert not nets.cfg.leader_features
     with torch.no_grad():
         torch.testing.assert_close(nets.foundation(batch), model(batch), atol=0, rtol=0)

@@ -9,6 +9,7 @@ model:
   dropout: 0.1
   agent_feature_frequencies: 0  # the raw agent features
   prev_token: false            # no previous-token embedding: the paper's agent tokens
+  leader_features: false       # no leader features: the paper's agent tokens
 loader:
   batch_size: 8
   num_workers: 8

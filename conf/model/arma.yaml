@@ -15,6 +15,7 @@ ffn_mult: 4
 agent_feature_frequencies: 8   # sin/cos octaves of each agent feature beside it (0 = raw features, as experiment=paper)
 prev_token: true               # embed the previous frame's control token (read off the states); experiment=paper: false
 prev_token_lags: 8             # with prev_token: embed the tokens of the last L frames (one table each; 1 = the previous only)
+leader_features: true          # the nearest agent ahead (gap, closing speed, its acceleration) as agent features; experiment=paper: false
 acc_bins: null                 # filled from the token vocabulary (tokens.vocab acceleration bin centres)
 yaw_bins: null                 # filled from the token vocabulary (tokens.vocab yaw-rate bin centres)
 dropout: 0.0                   # CPU default (1.2-1.3x faster, same 20-min curve); experiment=paper: 0.1

@@ -26,7 +26,7 @@ ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for 
 KEY_PREFIX = "model"
 MODEL_KINDS = ("arma", "regression")
 # model.* keys added after the first checkpoints: what a run saved without them was built with
-LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False, "prev_token_lags": 1}
+LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False, "prev_token_lags": 1, "leader_features": False}
 
 
 def _default_bins(axis: str) -> tuple[float, ...]:
@@ -62,6 +62,7 @@ class ModelConfig:
     agent_feature_frequencies: int = 8  # sin / cos octaves of each agent feature fed beside it; 0 = raw features
     prev_token: bool = True  # embed the control token between the previous and the current frame as an input
     prev_token_lags: int = 8  # with prev_token: the tokens of the last prev_token_lags frames, one table each
+    leader_features: bool = True  # the nearest agent ahead (gap, closing speed, its acceleration) as agent features
     acc_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("acc"))  # token grid
     yaw_bins: tuple[float, ...] = dataclasses.field(default_factory=lambda: _default_bins("yaw"))  # (m/s², rad/s)
     rope_position_base: float = 100.0  # θ_i = base^(-2i/d) of the 2D position RoPE (m⁻¹)

@@ -16,6 +16,10 @@ FEATURE_SCALES = (10.0, 5.0, 5.0, 5.0, 6.0, 1.6, 1.0)
 _ACCELERATION = AGENT_FEATURES.index("acceleration")  # the features the previous-token embedding reads
 _YAW_RATE = AGENT_FEATURES.index("yaw_rate")
 _HAS_PREVIOUS = AGENT_FEATURES.index("has_previous")
+# model.leader_features: the nearest agent ahead whose footprint overlaps the agent's laterally, in its frame
+LEADER_FEATURES = ("leader_gap", "leader_closing_speed", "leader_acceleration", "has_leader")
+LEADER_SCALES = (50.0, 10.0, 6.0, 1.0)  # m, m/s, m/s², 1
+LEADER_RANGE = 50.0  # m: leaders further ahead (bumper to bumper) count as none; the gap of none reads as this
 VECTOR_FEATURES = 4  # a polyline segment: start (x, y), end (x, y) in the polyline's local frame
 
 
@@ -36,11 +40,47 @@ def agent_features(state: Tensor, size: Tensor, valid: Tensor, dt: float) -> Ten
                      dim=-1)
 
 
-def fourier_features(features: Tensor, frequencies: int) -> Tensor:
+def leader_features(state: Tensor, size: Tensor, valid: Tensor, acceleration: Tensor) -> Tensor:
+    """Per-frame features of each agent's leader, in the agent's own frame (SE(2)-invariant, frame t reads frame t).
+
+    The leader is the nearest other valid agent ahead (longitudinal offset > 0, heading within 90°) whose footprint
+    overlaps the agent's laterally (|lateral offset| < half the sum of the widths) with a bumper-to-bumper gap
+    under LEADER_RANGE. state [B, N, F, 4], size [B, N, 3], valid [B, N, F], acceleration [B, N, F] -> [B, N, F, 4]
+    (LEADER_FEATURES: gap (m; LEADER_RANGE if none), closing speed v - v_leader cos Δθ (m/s), the leader's
+    acceleration (m/s²), has_leader); 0 for the last three where there is no leader.
+    """
+    xy, heading, speed = state[..., :STATE_HEADING], state[..., STATE_HEADING], state[..., STATE_SPEED]
+    cos, sin = heading.cos(), heading.sin()  # [B, N, F]
+    offset = (xy[:, None] - xy[:, :, None]).movedim(-2, 1)  # [B, F, N (agent), N (other), 2]: other - agent
+    c, s = cos.transpose(1, 2)[..., None], sin.transpose(1, 2)[..., None]  # [B, F, N, 1]
+    ahead = offset[..., 0] * c + offset[..., 1] * s  # [B, F, N, N] along the agent's heading
+    lateral = offset[..., 1] * c - offset[..., 0] * s
+    length, width = size[..., 0], size[..., 1]  # [B, N]
+    gap = ahead - 0.5 * (length[:, None, :, None] + length[:, None, None, :])  # bumper to bumper
+    relative = heading.transpose(1, 2)[..., None, :] - heading.transpose(1, 2)[..., :, None]  # [B, F, N, N]
+    seen = valid.transpose(1, 2)  # [B, F, N]
+    others = ~torch.eye(seen.shape[-1], dtype=torch.bool, device=seen.device)
+    candidate = (seen[..., :, None] & seen[..., None, :] & others & (ahead > 0) & (relative.cos() > 0)
+                 & (lateral.abs() < 0.5 * (width[:, None, :, None] + width[:, None, None, :]))
+                 & (gap < LEADER_RANGE))
+    nearest = torch.where(candidate, ahead, torch.full_like(ahead, torch.inf)).argmin(-1, keepdim=True)
+    found = candidate.gather(-1, nearest).squeeze(-1)  # [B, F, N]
+    pick = lambda x: x.gather(-1, nearest).squeeze(-1)  # noqa: E731 - [B, F, N, N] -> the leader's [B, F, N]
+    other_speed = speed.transpose(1, 2)[..., None, :].expand_as(ahead)
+    other_acceleration = acceleration.transpose(1, 2)[..., None, :].expand_as(ahead)
+    closing = speed.transpose(1, 2) - pick(other_speed) * pick(relative).cos()
+    zero = torch.zeros((), dtype=state.dtype, device=state.device)
+    out = torch.stack((torch.where(found, pick(gap).clamp(min=0.0), zero + LEADER_RANGE),
+                       torch.where(found, closing, zero), torch.where(found, pick(other_acceleration), zero),
+                       found.to(state.dtype)), dim=-1)  # [B, F, N, 4]
+    return out.transpose(1, 2)
+
+
+def fourier_features(features: Tensor, frequencies: int, scales: tuple[float, ...] = FEATURE_SCALES) -> Tensor:
     """features [..., C] -> [..., C + 2·C·frequencies]: each feature, then sin / cos of π·2^j·feature / scale."""
     if frequencies == 0:
         return features
-    scaled = features / features.new_tensor(FEATURE_SCALES)  # [..., C]
+    scaled = features / features.new_tensor(scales)  # [..., C]
     octaves = torch.pi * 2.0 ** torch.arange(frequencies, dtype=features.dtype, device=features.device)  # [J]
     angle = (scaled[..., None] * octaves).flatten(-2)  # [..., C·J]
     return torch.cat((features, angle.sin(), angle.cos()), dim=-1)
@@ -80,13 +120,16 @@ class PreviousToken(nn.Module):
 
 
 class AgentEncoder(nn.Module):
-    """MLP over per-frame scalars (optionally with their Fourier features) plus an agent-type embedding and,
-    with ``model.prev_token``, an embedding of the previous control token."""
+    """MLP over per-frame scalars (optionally with their Fourier features; with ``model.leader_features`` the
+    leader's too) plus an agent-type embedding and, with ``model.prev_token``, an embedding of the previous
+    control token."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.frequencies = cfg.agent_feature_frequencies
-        width = len(AGENT_FEATURES) * (1 + 2 * self.frequencies)
+        self.leader = cfg.leader_features
+        self.scales = FEATURE_SCALES + (LEADER_SCALES if self.leader else ())
+        width = len(self.scales) * (1 + 2 * self.frequencies)
         self.mlp = mlp(width, cfg.d_model, cfg.d_model)
         self.type_embed = nn.Embedding(cfg.num_agent_types, cfg.d_model)
         self.previous = PreviousToken(cfg) if cfg.prev_token else None
@@ -95,7 +138,10 @@ class AgentEncoder(nn.Module):
     def forward(self, state: Tensor, size: Tensor, agent_type: Tensor, valid: Tensor) -> Tensor:
         """state [B, N, F, 4], size [B, N, 3], agent_type [B, N], valid [B, N, F] -> [B, N, F, D]."""
         features = agent_features(state, size, valid, self.dt)  # [B, N, F, 7]
-        out = self.mlp(fourier_features(features, self.frequencies)) + self.type_embed(agent_type)[:, :, None, :]
+        scalars = features if not self.leader else torch.cat(
+            (features, leader_features(state, size, valid, features[..., _ACCELERATION])), dim=-1)  # [B, N, F, 11]
+        out = self.mlp(fourier_features(scalars, self.frequencies, self.scales))
+        out = out + self.type_embed(agent_type)[:, :, None, :]
         return out if self.previous is None else out + self.previous(features)
 
 

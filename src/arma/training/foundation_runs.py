@@ -18,7 +18,8 @@ log = logging.getLogger(__name__)
 # model.* keys that shape the foundation's weights: a run differing in one of them cannot be loaded
 FOUNDATION_KEYS = ("d_model", "num_heads", "position_head_ratio", "num_env_layers", "num_time_layers", "d_a",
                    "map_points", "map_attr_dim", "map_subgraph_layers", "ffn_mult", "num_agent_types",
-                   "num_map_types", "num_signal_states", "prev_token", "prev_token_lags")
+                   "num_map_types", "num_signal_states", "prev_token", "prev_token_lags",
+                   "leader_features")
 DROPPED_OVERRIDES = ("stage", "foundation_ckpt", "model.hist_ma", "stage.", "ckpt_path", "hydra.")
 
 
