@@ -59,8 +59,8 @@ def leader_features(state: Tensor, size: Tensor, valid: Tensor, acceleration: Te
     gap = ahead - 0.5 * (length[:, None, :, None] + length[:, None, None, :])  # bumper to bumper
     relative = heading.transpose(1, 2)[..., None, :] - heading.transpose(1, 2)[..., :, None]  # [B, F, N, N]
     seen = valid.transpose(1, 2)  # [B, F, N]
-    others = ~torch.eye(seen.shape[-1], dtype=torch.bool, device=seen.device)
-    candidate = (seen[..., :, None] & seen[..., None, :] & others & (ahead > 0) & (relative.cos() > 0)
+    # ahead > 0 also leaves the agent itself out
+    candidate = (seen[..., :, None] & seen[..., None, :] & (ahead > 0) & (relative.cos() > 0)
                  & (lateral.abs() < 0.5 * (width[:, None, :, None] + width[:, None, None, :]))
                  & (gap < LEADER_RANGE))
     nearest = torch.where(candidate, ahead, torch.full_like(ahead, torch.inf)).argmin(-1, keepdim=True)
