@@ -108,6 +108,9 @@ def test_default_foundation_is_the_newest_matching_finished_run(foundation: Path
     assert newest_foundation_run(logs.parent, "sumo_tiny", {**model, "d_model": 32}) is None
     assert model["prev_token"] and model["prev_token_lags"] > 1
     assert newest_foundation_run(logs.parent, "sumo_tiny", {**model, "prev_token_lags": 1}) is None  # other weights
+    for key, other in (("agent_feature_frequencies", model["agent_feature_frequencies"] + 1),
+                       ("leader_features", not model["leader_features"])):  # both shape the agent encoder's MLP
+        assert newest_foundation_run(logs.parent, "sumo_tiny", {**model, key: other}) is None, key
     plain = logs / "plain"  # the newest run: no previous-token input, saved before prev_token_lags existed
     shutil.copytree(logs / "newer", plain)
     cfg = OmegaConf.load(plain / "config_resolved.yaml")

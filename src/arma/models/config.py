@@ -26,7 +26,8 @@ ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for 
 KEY_PREFIX = "model"
 MODEL_KINDS = ("arma", "regression")
 # model.* keys added after the first checkpoints: what a run saved without them was built with
-LEGACY_DEFAULTS: dict[str, Any] = {"prev_token": False, "prev_token_lags": 1, "leader_features": False}
+LEGACY_DEFAULTS: dict[str, Any] = {"agent_feature_frequencies": 0, "prev_token": False, "prev_token_lags": 1,
+                                   "leader_features": False}
 
 
 def _default_bins(axis: str) -> tuple[float, ...]:

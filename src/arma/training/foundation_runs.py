@@ -19,7 +19,7 @@ log = logging.getLogger(__name__)
 FOUNDATION_KEYS = ("d_model", "num_heads", "position_head_ratio", "num_env_layers", "num_time_layers", "d_a",
                    "map_points", "map_attr_dim", "map_subgraph_layers", "ffn_mult", "num_agent_types",
                    "num_map_types", "num_signal_states", "prev_token", "prev_token_lags",
-                   "leader_features")
+                   "agent_feature_frequencies", "leader_features")
 DROPPED_OVERRIDES = ("stage", "foundation_ckpt", "model.hist_ma", "stage.", "ckpt_path", "hydra.")
 
 
