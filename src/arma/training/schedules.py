@@ -1,4 +1,5 @@
-"""Learning-rate schedules for ``stage.scheduler``: linear warm-up, then cosine decay to a floor over the run.
+"""Learning-rate schedules for ``stage.scheduler``: linear warm-up, optionally a hold at the peak, then cosine decay
+to a floor over the rest of the run.
 
 A factory that takes ``total_steps`` gets the run's optimizer steps from the stage when the config leaves it null
 (``trainer.max_steps``, else ``max_epochs`` × batches per epoch: Lightning's ``estimated_stepping_batches``).
@@ -12,23 +13,29 @@ from torch.optim import Optimizer
 from torch.optim.lr_scheduler import LambdaLR
 
 
-def warmup_cosine_factor(step: int, total_steps: int, warmup_steps: int, final_ratio: float) -> float:
-    """The lr multiplier after ``step`` optimizer steps: (step + 1) / warmup during warm-up, then a half cosine from
-    1 to ``final_ratio`` at ``total_steps``, held there after."""
+def warmup_cosine_factor(step: int, total_steps: int, warmup_steps: int, final_ratio: float,
+                         hold_steps: int = 0) -> float:
+    """The lr multiplier after ``step`` optimizer steps: (step + 1) / warmup during warm-up, 1 for the next
+    ``hold_steps``, then a half cosine from 1 to ``final_ratio`` at ``total_steps``, held there after."""
     if step < warmup_steps:
         return (step + 1) / warmup_steps
-    progress = min((step - warmup_steps) / max(total_steps - warmup_steps, 1), 1.0)
+    start = warmup_steps + hold_steps
+    progress = min(max(step - start, 0) / max(total_steps - start, 1), 1.0)
     return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 def warmup_cosine(optimizer: Optimizer, total_steps: int | None = None, warmup_steps: int = 0,
-                  final_ratio: float = 0.1) -> LambdaLR:
-    """Step-wise warm-up + cosine schedule (``stage.scheduler_interval=step``) over ``total_steps`` steps."""
+                  final_ratio: float = 0.1, hold_steps: int = 0) -> LambdaLR:
+    """Step-wise warm-up + hold + cosine schedule (``stage.scheduler_interval=step``) over ``total_steps`` steps."""
     if total_steps is None or total_steps < 1:
         raise ValueError(f"stage.scheduler.total_steps={total_steps!r}: must be a positive number of optimizer steps "
                          "(null takes the run's trainer.max_steps, or max_epochs × batches per epoch)")
     if not 0 <= warmup_steps < total_steps:
         raise ValueError(f"stage.scheduler.warmup_steps={warmup_steps!r}: must be in [0, total_steps={total_steps})")
+    if not 0 <= hold_steps < total_steps - warmup_steps:
+        raise ValueError(f"stage.scheduler.hold_steps={hold_steps!r}: must be in [0, total_steps - warmup_steps="
+                         f"{total_steps - warmup_steps})")
     if not 0.0 <= final_ratio <= 1.0:
         raise ValueError(f"stage.scheduler.final_ratio={final_ratio!r}: must be in [0, 1]")
-    return LambdaLR(optimizer, lambda step: warmup_cosine_factor(step, total_steps, warmup_steps, final_ratio))
+    return LambdaLR(optimizer,
+                    lambda step: warmup_cosine_factor(step, total_steps, warmup_steps, final_ratio, hold_steps))
