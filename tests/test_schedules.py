@@ -20,7 +20,7 @@ def test_warmup_ramps_then_the_cosine_falls_to_its_floor() -> None:
 
 
 def test_a_hold_keeps_the_peak_then_the_cosine_spans_the_rest() -> None:
-    factors = [warmup_cosine_factor(step, 20, 2, 0.0, hold_steps=10) for step in range(21)]
+    factors = [warmup_cosine_factor(step, 20, 2, 0.0, hold_ratio=10 / 18) for step in range(21)]
     assert factors[:2] == pytest.approx([0.5, 1.0])
     assert factors[2:13] == pytest.approx([1.0] * 11)  # the hold, and the cosine's start
     assert factors[16] == pytest.approx(0.5)  # half-way through the 8 cosine steps
@@ -42,7 +42,7 @@ def test_the_scheduler_sets_the_optimizer_lr_per_step() -> None:
 @pytest.mark.parametrize(("kwargs", "key"), [({"total_steps": None}, "total_steps"),
                                              ({"total_steps": 4, "warmup_steps": 4}, "warmup_steps"),
                                              ({"total_steps": 4, "final_ratio": 1.5}, "final_ratio"),
-                                             ({"total_steps": 4, "warmup_steps": 1, "hold_steps": 3}, "hold_steps")])
+                                             ({"total_steps": 4, "hold_ratio": 1.0}, "hold_ratio")])
 def test_bad_settings_name_the_key(kwargs: dict, key: str) -> None:
     optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=0.1)
     with pytest.raises(ValueError, match=rf"stage\.scheduler\.{key}="):

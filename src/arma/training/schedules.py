@@ -14,28 +14,28 @@ from torch.optim.lr_scheduler import LambdaLR
 
 
 def warmup_cosine_factor(step: int, total_steps: int, warmup_steps: int, final_ratio: float,
-                         hold_steps: int = 0) -> float:
+                         hold_ratio: float = 0.0) -> float:
     """The lr multiplier after ``step`` optimizer steps: (step + 1) / warmup during warm-up, 1 for the next
-    ``hold_steps``, then a half cosine from 1 to ``final_ratio`` at ``total_steps``, held there after."""
+    ``hold_ratio`` of the steps after it, then a half cosine from 1 to ``final_ratio`` at ``total_steps``, held there
+    after."""
     if step < warmup_steps:
         return (step + 1) / warmup_steps
-    start = warmup_steps + hold_steps
+    start = warmup_steps + round(hold_ratio * (total_steps - warmup_steps))
     progress = min(max(step - start, 0) / max(total_steps - start, 1), 1.0)
     return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 def warmup_cosine(optimizer: Optimizer, total_steps: int | None = None, warmup_steps: int = 0,
-                  final_ratio: float = 0.1, hold_steps: int = 0) -> LambdaLR:
+                  final_ratio: float = 0.1, hold_ratio: float = 0.0) -> LambdaLR:
     """Step-wise warm-up + hold + cosine schedule (``stage.scheduler_interval=step``) over ``total_steps`` steps."""
     if total_steps is None or total_steps < 1:
         raise ValueError(f"stage.scheduler.total_steps={total_steps!r}: must be a positive number of optimizer steps "
                          "(null takes the run's trainer.max_steps, or max_epochs × batches per epoch)")
     if not 0 <= warmup_steps < total_steps:
         raise ValueError(f"stage.scheduler.warmup_steps={warmup_steps!r}: must be in [0, total_steps={total_steps})")
-    if not 0 <= hold_steps < total_steps - warmup_steps:
-        raise ValueError(f"stage.scheduler.hold_steps={hold_steps!r}: must be in [0, total_steps - warmup_steps="
-                         f"{total_steps - warmup_steps})")
+    if not 0.0 <= hold_ratio < 1.0:
+        raise ValueError(f"stage.scheduler.hold_ratio={hold_ratio!r}: must be in [0, 1)")
     if not 0.0 <= final_ratio <= 1.0:
         raise ValueError(f"stage.scheduler.final_ratio={final_ratio!r}: must be in [0, 1]")
     return LambdaLR(optimizer,
-                    lambda step: warmup_cosine_factor(step, total_steps, warmup_steps, final_ratio, hold_steps))
+                    lambda step: warmup_cosine_factor(step, total_steps, warmup_steps, final_ratio, hold_ratio))
