@@ -1,6 +1,7 @@
 """Learning curve of the foundation under a wall-clock budget, against the trivial baselines.
 
-Trains `train.py` (foundation, the given overrides) for ``minutes`` of wall time, validating every
+Trains `train.py` (foundation, the given overrides) as its settings make it (its epochs; pass e.g.
+``trainer.max_epochs=4`` for a longer run), stopped after ``minutes`` of wall time if not over by then, validating every
 ``val_every`` optimizer steps on the run's val scenes; prints val token accuracy, CE and top-5 over time
 beside the trivial next-token predictors on the same val scenes (most frequent token, repeat the previous
 token, the token of the last two frames' acceleration and yaw rate), then the closed-loop minADE of a few
@@ -47,13 +48,15 @@ from arma.utils.env import without_ddp_env  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def train(overrides: list[str], minutes: float, val_every: int, out: Path, steps: int = -1) -> None:
-    """One foundation run stopped by ``trainer.max_time`` (or after ``steps`` optimizer steps)."""
+def train(overrides: list[str], minutes: float, val_every: int, out: Path, steps: int | None = None) -> None:
+    """One foundation run: as long as train.py's own settings (its epochs, and the schedule spanning them) make
+    it, stopped by ``trainer.max_time`` at ``minutes`` if it is not over by then; or exactly ``steps`` optimizer
+    steps."""
     seconds = int(minutes * 60)
     limit = f"{seconds // 86400:02d}:{seconds % 86400 // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+    length = [] if steps is None else [f"trainer.max_steps={steps}", "trainer.max_epochs=100000"]
     cmd = [sys.executable, str(ROOT / "train.py"), *overrides, "stage=foundation", f"hydra.run.dir={out}",
-           f"+trainer.max_time={limit}", f"trainer.max_steps={steps}", "trainer.max_epochs=100000",
-           f"+trainer.val_check_interval={val_every}",
+           f"+trainer.max_time={limit}", *length, f"+trainer.val_check_interval={val_every}",
            "trainer.check_val_every_n_epoch=null", "~callbacks.rich_progress_bar", "logger=csv"]
     proc = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(), capture_output=True, text=True)
     if proc.returncode != 0:

@@ -64,18 +64,24 @@ def _val_scores(ckpt: Path, data_root: Path, scenes: int) -> tuple[float, float]
     return ce / count, hits / count
 
 
+# a schedule fixed at the full run's 6 steps, so the interrupted run's first epoch decays the lr as the straight
+# run's does and the resume must restore the scheduler's state too
+_SCHEDULE = ("stage.scheduler={_target_: arma.training.schedules.warmup_cosine, _partial_: true, total_steps: 6,"
+             " warmup_steps: 1, hold_ratio: 0.2, final_ratio: 0.1}")
+
+
 def test_resume_from_last_matches_an_uninterrupted_run(sumo_tiny_root: Path, tmp_path: Path) -> None:
     straight, split, altered = tmp_path / "straight", tmp_path / "split", tmp_path / "altered"
-    _train(sumo_tiny_root, straight, "trainer.max_epochs=2")
+    _train(sumo_tiny_root, straight, "trainer.max_epochs=2", _SCHEDULE)
     for run in (split, altered):
-        _train(sumo_tiny_root, run, "trainer.max_epochs=1")
+        _train(sumo_tiny_root, run, "trainer.max_epochs=1", _SCHEDULE)
     ckpt = torch.load(altered / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     first = next(iter(ckpt["state_dict"]))
     ckpt["state_dict"][first] += 1e-3  # a resume that ignores its checkpoint ends like the straight run
     torch.save(ckpt, altered / "checkpoints" / "last.ckpt")
-    resumed = _train(sumo_tiny_root, split, "trainer.max_epochs=2", "ckpt_path=last")
+    resumed = _train(sumo_tiny_root, split, "trainer.max_epochs=2", "ckpt_path=last", _SCHEDULE)
     assert f"Restored all states from the checkpoint at {split / 'checkpoints' / 'last.ckpt'}" in resumed.stdout
-    _train(sumo_tiny_root, altered, "trainer.max_epochs=2", "ckpt_path=last")
+    _train(sumo_tiny_root, altered, "trainer.max_epochs=2", "ckpt_path=last", _SCHEDULE)
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(split / "checkpoints" / "last.ckpt")
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)

@@ -1,7 +1,8 @@
 # make paper: every table on the default SUMO data on 2 CPU cores (README, "Reproducing the tables").
-# Training length is counted in optimizer steps (32 per epoch of the 256 default train scenes at the profile's
-# batch 8, sized before the train.py default moved to 4; the measured sizes below hold for batch 8), not
-# timed, so a run is the same run on any machine; the README gives the measured seconds per step behind the sizes.
+# Training length is counted in optimizer steps (32 per epoch of the 256 train scenes at the profile's batch 8,
+# sized before train.py's defaults moved to batch 4 and 1 728 scenes; the profile pins the 256 scenes its sizes
+# were measured on), not timed, so a run is the same run on any machine; the README gives the measured seconds
+# per step behind the sizes.
 # The fine-tuned variants validate on 32 val scenes (a 128-scene validation costs ~70 s, a fifth of such a run);
 # the foundation validates on 128 after epochs 3 and 6 (its last, whose val accuracy is the quality gate).
 # CPU-profile deviations (named in the README and the tables' captions):
@@ -16,7 +17,7 @@ name: cpu
 data: sumo
 prepare: [data=sumo, data.splits.train.sims_per_network=1, "~data.splits.test"]
 train: [trainer.max_epochs=1000, "callbacks.rich_progress_bar=null", loader.batch_size=8,
-        data.splits.train.sims_per_network=1]
+        data.splits.train.sims_per_network=1, loader.limit_scenes.train=256]
 needs: {joint: foundation, joint_nohist: foundation, long_interval: foundation}
 shared: [foundation]
 variant_train:

@@ -2,7 +2,7 @@ _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
 accelerator: cpu
 devices: 1
-max_epochs: 3
+max_epochs: 1                    # one epoch of the CPU-limited train scenes (loader.limit_scenes.train)
 max_steps: -1                    # -1 = no step limit (the pipeline profiles count steps)
 gradient_clip_val: 1.0
 deterministic: true
