@@ -35,6 +35,6 @@ loader:
   num_workers: 0         # DataLoader worker processes
   bucket_batches: 16     # batches sorted by agent count together (less padding); 0 = plain shuffled batches
   limit_scenes:          # N scenes of a split spread evenly over it (every network; null = all); CPU-sized
-    train: 1728          # 432 steps at batch 4: one epoch, the 20-minute budget on 2 cores (README)
+    train: 1728          # 432 steps at batch 4: one epoch, ~15 minutes on 2 cores (README, Training)
     val: 128
     test: null
