@@ -4,14 +4,17 @@
 import hydra
 from omegaconf import DictConfig
 
+from arma.utils.cli import user_errors
+
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="generate")
 def main(cfg: DictConfig) -> None:
-    from arma.config import check_config
-    from arma.evaluation.generate import run_generate
+    with user_errors():  # a user's mistake: one line and exit 2; a bug: its traceback
+        from arma.config import check_config
+        from arma.evaluation.generate import run_generate
 
-    check_config(cfg, "generate")  # a wrong type or unknown key fails here, naming it
-    run_generate(cfg)
+        check_config(cfg, "generate")  # a wrong type or unknown key fails here, naming it
+        run_generate(cfg)
 
 
 if __name__ == "__main__":

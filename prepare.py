@@ -3,14 +3,17 @@
 import hydra
 from omegaconf import DictConfig
 
+from arma.utils.cli import user_errors
+
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="prepare")
 def main(cfg: DictConfig) -> None:
-    from arma.config import check_config
-    from arma.data.prepare import run_prepare
+    with user_errors():  # a user's mistake: one line and exit 2; a bug: its traceback
+        from arma.config import check_config
+        from arma.data.prepare import run_prepare
 
-    check_config(cfg, "prepare")  # a wrong type or unknown key fails here, naming it
-    run_prepare(cfg)
+        check_config(cfg, "prepare")  # a wrong type or unknown key fails here, naming it
+        run_prepare(cfg)
 
 
 if __name__ == "__main__":

@@ -4,12 +4,15 @@
 import hydra
 from omegaconf import DictConfig
 
+from arma.utils.cli import user_errors
+
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="tables")
 def main(cfg: DictConfig) -> None:
-    from arma.experiments.report import run_tables
+    with user_errors():  # a user's mistake: one line and exit 2; a bug: its traceback
+        from arma.experiments.report import run_tables
 
-    run_tables(cfg)
+        run_tables(cfg)
 
 
 if __name__ == "__main__":

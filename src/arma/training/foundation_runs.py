@@ -82,7 +82,8 @@ def resolve_foundation(explicit: str | None, search_root: Path, data_name: str, 
     if explicit:
         path = Path(explicit)
         if not path.is_file():
-            raise MissingFoundationError(f"foundation_ckpt={explicit}: no such checkpoint")
+            raise MissingFoundationError(f"foundation_ckpt={explicit}: no such checkpoint; train a foundation with "
+                                         f"`{foundation_command(overrides)}` or pass the path of an existing one")
         return path
     found = newest_foundation_run(search_root, data_name, model)
     if found is None:
