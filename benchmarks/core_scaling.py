@@ -20,6 +20,7 @@ from collections.abc import Callable
 from multiprocessing.synchronize import Barrier
 
 import torch
+from _record import write_record
 
 Kernel = Callable[[], Callable[[], float]]  # builds its tensors; its call does one unit of work, returns the amount
 
@@ -96,10 +97,13 @@ def main() -> None:
     p.add_argument("--kernels", nargs="+", default=list(KERNELS), choices=list(KERNELS))
     args = p.parse_args()
     print(f"{'kernel':<10} {'1 process':>17} {'2 processes':>17} {'ratio':>7}")
+    figures: dict[str, float] = {}
     for name in args.kernels:
         one, two = rate(name, 1, args.seconds), rate(name, 2, args.seconds)
         unit = KERNELS[name][1]
         print(f"{name:<10} {one:>9.2f} {unit:<7} {two:>9.2f} {unit:<7} {two / one:>6.2f}x")
+        figures |= {f"{name} 1 process ({unit})": one, f"{name} 2 processes ({unit})": two, f"{name} ratio": two / one}
+    write_record("core_scaling", figures)
 
 
 if __name__ == "__main__":

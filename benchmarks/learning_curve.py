@@ -30,6 +30,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
+from _record import write_record
 from omegaconf import OmegaConf  # noqa: E402
 
 from arma.kinematics import ActionVocab, tokens_config  # noqa: E402
@@ -186,6 +187,11 @@ def main() -> None:
           f"({loop['constant_velocity'] / loop['model']:.2f}x)")
     plot(points, baselines, Path(args.out), f"train.py {' '.join(overrides)} ({minutes:g} min, {len(val)} val scenes)")
     print(f"curve: {args.out}")
+    write_record("learning_curve", {"overrides": " ".join(overrides), "minutes": minutes, "steps": points[-1]["step"],
+                                    "val CE": points[-1]["ce"], "val accuracy": points[-1]["acc"],
+                                    "over the best trivial baseline": points[-1]["acc"] - best_base,
+                                    "minADE model (m)": loop["model"],
+                                    "minADE constant velocity (m)": loop["constant_velocity"]})
 
 
 if __name__ == "__main__":

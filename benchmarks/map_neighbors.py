@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from _record import write_record
+
 SCENES, AGENTS, FRAMES, POLYLINES = 2, 24, 91, 400
 
 
@@ -69,6 +71,10 @@ def main() -> None:
     full, near = results[0], results[neighbors]
     print(f"speed-up map_neighbors={neighbors} vs 0: {near['rate'] / full['rate']:.2f}x; "
           f"peak RSS {near['peak_rss_mb'] / full['peak_rss_mb']:.2f}x")
+    write_record("map_neighbors", {"all map tokens (s/iter)": full["seconds"],
+                                   f"{neighbors} nearest (s/iter)": near["seconds"],
+                                   "speed-up": near["rate"] / full["rate"],
+                                   "peak RSS ratio": near["peak_rss_mb"] / full["peak_rss_mb"]})
 
 
 if __name__ == "__main__":

@@ -15,6 +15,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from _record import write_record
+
 from arma.utils.env import without_ddp_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +52,9 @@ def main() -> None:
               f"{fit['train/agent_frames_per_s']:.0f} agent-frames/s ({fit['train/agent_frames']:.0f} agent-frames)")
     ratio = best["joint"]["train/epoch_seconds"] / best["meta"]["train/epoch_seconds"]
     print(f"joint / meta seconds per epoch: {ratio:.2f}x (paper: 0.9 h / 0.4 h = 2.25x); best of {repeats}")
+    write_record("meta_vs_joint", {"overrides": " ".join(overrides),
+                                   "meta (s/epoch)": best["meta"]["train/epoch_seconds"],
+                                   "joint (s/epoch)": best["joint"]["train/epoch_seconds"], "joint / meta": ratio})
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import torch
+from _record import write_record
 from _timing import best_seconds
 
 from arma.data import Scene, scene_files
@@ -40,6 +41,7 @@ def main() -> None:
     vocab = ActionVocab.from_config(tcfg.vocab)
     scenes = [make_scene(num_agents=64, num_map_features=300, points_per_feature=60, seed=i) for i in range(BATCH)]
     real = sumo_like_scenes(split, BATCH) if split.is_dir() else []
+    figures: dict[str, float | str] = {"split": str(split)}
     for name, batch in (("synthetic 64 agents", scenes), (f"{split} ({len(real)} scenes)", real)):
         if not batch:
             continue
@@ -49,6 +51,8 @@ def main() -> None:
         t_lab = best_seconds(lambda b=batch: [label_meta_actions(s, lcfg) for s in b], REPEATS) / n * 1e3
         t_map = best_seconds(lambda b=batch: [map_tokens(s, MapTokenConfig()) for s in b], REPEATS) / n * 1e3
         total = t_tok + t_lab
+        figures |= {f"{name}: tokens (ms/scene)": t_tok, f"{name}: labels (ms/scene)": t_lab,
+                    f"{name}: map tokens (ms/scene)": t_map}
         print(f"{name}, {agents:.0f} agents/scene: tokens {t_tok:.1f} ms + labels {t_lab:.1f} ms = {total:.1f} ms "
               f"({1e3 / total:.1f} scenes/s); goal {GOAL_MS:.0f} ms: {GOAL_MS / total:.2f}x; map tokens {t_map:.1f} ms")
     caches = sorted(split.glob("cache-*")) if split.is_dir() else []
@@ -58,6 +62,8 @@ def main() -> None:
         t_c = best_seconds(lambda: [Scene.load(p) for p in scenes_], REPEATS) / len(scenes_)
         print(f"cache read: {1 / t_s:.0f} samples/s per process ({t_s * 1e3:.2f} ms each); "
               f"scene read {1 / t_c:.0f}/s; sample vs scene: {t_c / t_s:.2f}x")
+        figures |= {"cache read (samples/s)": 1 / t_s, "sample vs scene read": t_c / t_s}
+    write_record("preprocess_scene", figures)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import torch
+from _record import write_record
 
 from arma.models import FoundationModel, ModelBatch, ModelConfig
 from arma.models.random_batch import RandomSceneSizes, random_batch
@@ -179,6 +180,8 @@ def main() -> None:
     how = "measured" if args.full_steps >= args.steps else "full recompute estimated"
     print(f"speed-up cached vs full recompute: {full / max(cached, again):.1f}x with the slower cached run, "
           f"{full / min(cached, again):.1f}x with the faster ({how})")
+    write_record("rollout_cache", {"cached (s)": max(cached, again), f"full recompute (s, {how})": full,
+                                   "speed-up": full / max(cached, again)})
 
 if __name__ == "__main__":
     main()

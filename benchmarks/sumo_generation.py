@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _record import write_record
 from hydra import compose, initialize_config_dir
 
 from arma.data.sumo.prepare import check_config, prepare_split
@@ -42,6 +43,8 @@ def main() -> None:
         print(f"{workers} worker(s): {scenes} scenes in {seconds:.1f} s = {rates[workers]:.1f} scenes/s")
     print(f"2 workers vs 1: {rates[2] / rates[1]:.2f}x")
     print(f"2 workers vs goal ({GOAL_SCENES_PER_S:.0f} scenes/s on 2 cores): {rates[2] / GOAL_SCENES_PER_S:.1f}x")
+    write_record("sumo_generation", {"1 worker (scenes/s)": rates[1], "2 workers (scenes/s)": rates[2],
+                                     "2 workers vs 1": rates[2] / rates[1]})
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from _record import write_record
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from token_predictability import STOPPED, frames, groups
@@ -221,6 +222,7 @@ def main() -> None:
     held, plug = report(columns, groups({"target": r["own"], "type": r["type"], "moving": r["moving"]}), shares)
     print(f"bound {held:.3f} (held out) to {plug:.3f} (plug-in); val repeat-previous {val_repeat:.3f}, the quality "
           f"gate asks {val_repeat + 0.10:.3f}")
+    write_record("token_ceiling", {"bound, held out": held, "bound, plug-in": plug, "val repeat-previous": val_repeat})
 
 if __name__ == "__main__":
     main()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 import torch
+from _record import write_record
 from _timing import best_seconds
 
 from arma.data.synthetic import make_scene
@@ -49,6 +50,9 @@ def main() -> None:
     print(f"  speed-up over naive: {naive / single:.1f}x (one scene), {naive / batched:.1f}x (batched)")
     best = min(single, batched) * 1e3
     print(f"  goal <= {GOAL_MS:.0f} ms/scene: {'met' if best <= GOAL_MS else 'NOT met'} ({best:.1f} ms)")
+    write_record("tokenize_actions", {"one scene per call (ms/scene)": single * 1e3,
+                                      f"batches of {len(scenes)} (ms/scene)": batched * 1e3,
+                                      "speed-up over a per-agent loop": naive / batched})
 
 
 if __name__ == "__main__":

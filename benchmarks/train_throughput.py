@@ -28,6 +28,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from _record import write_record
+
 from arma.utils.env import without_ddp_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,6 +117,8 @@ def main() -> None:
     print(f"{'2 processes x 1 thread (DDP)':44s} {ddp:8.0f} agent-frames/s")
     print(f"DDP scaling: {ddp / one_thread:.2f}x vs 1 process x 1 thread (goal 1.6x), {ddp / defaults:.2f}x vs 1 "
           f"process x 2 threads")
+    write_record("train_throughput", {"defaults (agent-frames/s)": defaults, "1 thread (agent-frames/s)": one_thread,
+                                      "DDP 2 x 1 thread (agent-frames/s)": ddp, "DDP vs 1 thread": ddp / one_thread})
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from _record import write_record
 from _timing import best_seconds
 
 from arma.data.split import ShardWriter
@@ -61,6 +62,9 @@ def main() -> None:
                            ("... + write shard (.npz)", save_s)):
         print(f"{label:26s}: {n / seconds:7.1f} scenes/s per core ({1e3 * seconds / n:6.2f} ms/scene)")
     print(f"conversion overhead       : {convert_s / decode_s:7.2f}x the raw decode time")
+    write_record("womd_convert", {"read+convert+validate (scenes/s per core)": n / convert_s,
+                                  "+ write (scenes/s per core)": n / save_s,
+                                  "vs raw decode": convert_s / decode_s})
     for cores in (1, 8, 16, 64):
         minutes = TRAIN_SCENES * save_s / n / cores / 60
         print(f"train split ({TRAIN_SCENES} scenes), {cores:2d} cores: {minutes:6.1f} min "
