@@ -13,7 +13,7 @@ DEMO := outputs/paper/demo
 PAPER = outputs/paper/$(PROFILE)
 DEMO_INJECT := 'inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 30}]'
 
-.PHONY: demo paper data test venv bench lint clean-venv
+.PHONY: demo paper data test venv bench lint docs clean-venv
 
 venv: $(STAMP)
 
@@ -55,6 +55,10 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks scripts prepare.py
+
+# The documentation site (mkdocs.yml, docs/) into site/; warnings fail it.
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict
 
 clean-venv:
 	rm -rf $(VENV)
