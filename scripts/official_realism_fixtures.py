@@ -9,10 +9,12 @@ Two halves in one file, run by two interpreters:
 * in the official venv (``--official DIR``): read ``DIR/<case>.scenario.pb`` and
   ``DIR/<case>.rollouts.npz`` with the official package's own protos (never arma's: the two
   sets of generated protos conflict in one process), score every case with the 2024 and 2025
-  configs, and write ``DIR/official.json``; ``--geometry OUT.npz`` runs the official feature
+  configs, and write ``DIR/official.json`` (and each case's per-step distance to the nearest object,
+  log and rollouts, to ``DIR/official_features.npz``); ``--geometry OUT.npz`` runs the official feature
   functions (road-edge distance, box distance, time to collision, nearest lane) on random
   inputs it generates and writes inputs + outputs (``tests/fixtures/realism/official_geometry.npz``);
-  ``--time PB NPZ`` times one scenario (used by ``benchmarks/realism_metrics.py``).
+  ``--time PB NPZ`` times one scenario and scores it with both configs (``benchmarks/realism_metrics.py
+  --write-official`` uses it to write ``tests/fixtures/realism/official_womd_sized.json``).
 
 The hand-made geometry nudges every agent by a few mm so that no distance sits exactly on a
 histogram edge, where the official float32 arithmetic and arma's float64 can round apart.
@@ -20,12 +22,15 @@ histogram edge, where the official float32 arithmetic and arma's float64 can rou
 Commands (the official venv: ``python3.11 -m venv /work/official-venv &&
 /work/official-venv/bin/pip install waymo-open-dataset-tf-2-12-0==1.6.7``, ~72 s, 2.8 GB)::
 
-    .venv/bin/python scripts/official_realism_fixtures.py            # build + score + write all fixtures (~2 min)
+    .venv/bin/python scripts/official_realism_fixtures.py            # build + score + write all fixtures (~75 s)
+    .venv/bin/python benchmarks/realism_metrics.py 1 --write-official   # the WOMD-sized scene (3-8 min, 3.4-8 GB)
     .venv/bin/python scripts/official_realism_fixtures.py --keep /tmp/realism   # also keep the .pb inputs
     /work/official-venv/bin/python scripts/official_realism_fixtures.py --official /tmp/realism
     /work/official-venv/bin/python scripts/official_realism_fixtures.py --geometry /tmp/geometry.npz
 
-``ARMA_OFFICIAL_PYTHON`` overrides the official interpreter (default /work/official-venv/bin/python).
+``ARMA_OFFICIAL_PYTHON`` overrides the official interpreter (default /work/official-venv/bin/python). The
+committed fixtures were made on 2026-12-24 with ``ARMA_OFFICIAL_PYTHON=/tmp/waymo-venv/bin/python nice -n 5``
+before each of the first two commands.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import datetime
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -94,9 +100,12 @@ def official_main(folder: Path) -> None:
     cases = sorted(p.name[:-len(".scenario.pb")] for p in folder.glob("*.scenario.pb"))
     results: dict = {"cases": {}, "aggregate": {}}
     per_config: dict[str, list] = {year: [] for year in CONFIG_FILES}
+    features = {}
     for case in cases:
         scenario, rollouts = _official_inputs(m, folder / f"{case}.scenario.pb", folder / f"{case}.rollouts.npz")
         log_f, sim_f = m["metric_features"].compute_scenario_rollouts_features(scenario, rollouts, m["challenge"])
+        features[f"{case}/distance_to_nearest_object"] = np.concatenate(  # [1 + R, E, 80]: the log, then rollouts
+            [log_f.distance_to_nearest_object.numpy(), sim_f.distance_to_nearest_object.numpy()])
         results["cases"][case] = {}
         for year, config in m["configs"].items():
             metrics = m["metrics"].compute_scenario_metrics_for_features_bundle(config, scenario.scenario_id, log_f,
@@ -110,16 +119,27 @@ def official_main(folder: Path) -> None:
         results["aggregate"][year] = {**_fields(mean), **_fields(m["metrics"].aggregate_metrics_to_buckets(config,
                                                                                                           mean))}
     (folder / "official.json").write_text(json.dumps(results, indent=1, sort_keys=True))
+    np.savez_compressed(folder / "official_features.npz", **features)
 
 
 def official_time(pb: Path, npz: Path, config: str = "2025") -> None:
-    """Print JSON {seconds, cpu_seconds, peak_rss_mb, metrics} of the official metric on one scenario."""
+    """Print JSON {seconds, cpu_seconds, peak_rss_mb, metrics, configs} of the official metric on one scenario.
+
+    The time is compute_scenario_metrics_for_bundle's (features + the ``config`` scores); ``configs`` holds
+    every field and bucket under both configs, scored from the same features.
+    """
     m = _official_modules()
     scenario, rollouts = _official_inputs(m, pb, npz)
     start, cpu = time.perf_counter(), time.process_time()
-    metrics = m["metrics"].compute_scenario_metrics_for_bundle(m["configs"][config], scenario, rollouts)
+    log_f, sim_f = m["metric_features"].compute_scenario_rollouts_features(scenario, rollouts, m["challenge"])
+    metrics = m["metrics"].compute_scenario_metrics_for_features_bundle(m["configs"][config], scenario.scenario_id,
+                                                                         log_f, sim_f)
     seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
-    print(json.dumps({"seconds": seconds, "cpu_seconds": cpu, "metrics": _fields(metrics),
+    configs = {}
+    for year, cfg in m["configs"].items():
+        scored = m["metrics"].compute_scenario_metrics_for_features_bundle(cfg, scenario.scenario_id, log_f, sim_f)
+        configs[year] = {**_fields(scored), **_fields(m["metrics"].aggregate_metrics_to_buckets(cfg, scored))}
+    print(json.dumps({"seconds": seconds, "cpu_seconds": cpu, "metrics": _fields(metrics), "configs": configs,
                       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 
 
@@ -216,7 +236,7 @@ def official_geometry(out: Path) -> None:
 # ---------------------------------------------------------------------------------------------------------------
 
 STEPS, CURRENT, DT = 91, 10, 0.1
-SIZES = {1: (4.5, 2.0, 1.6), 2: (0.8, 0.8, 1.8), 3: (1.8, 0.7, 1.7)}  # AgentType -> length, width, height
+SIZES = {1: (4.5, 2.0, 1.6), 2: (0.8, 0.8, 1.8), 3: (1.8, 0.7, 1.7), 4: (1.2, 0.9, 1.0)}  # type -> l, w, h
 
 
 class SceneBuilder:
@@ -240,8 +260,11 @@ class SceneBuilder:
         return 100 + len(self.features) - 1
 
     def agent(self, kind: int, x: np.ndarray, y: np.ndarray, heading: np.ndarray, valid: np.ndarray | None = None,
-              z: float = 0.0) -> int:
-        """Add an agent from per-step x, y, heading [91]; velocities by differences; invalid steps set to -1.
+              z: float = 0.0, dims: np.ndarray | None = None, fill: float | None = -1.0) -> int:
+        """Add an agent from per-step x, y, heading [91] (box sizes [91, 3] or its type's).
+
+        Invalid steps are set to ``fill`` (None: they keep the trajectory, so that an object counted while
+        invalid would be near the others).
 
         Each agent is nudged by a few mm so that no distance of the hand-made geometry sits exactly on a
         histogram edge, where the official float32 arithmetic and ours may round to different bins.
@@ -251,9 +274,10 @@ class SceneBuilder:
         state[:, 0], state[:, 1], state[:, 2] = x + self.origin[0] + nudge[0], y + self.origin[1] + nudge[1], z
         state[:, 3] = np.angle(np.exp(1j * heading))
         state[:, 4], state[:, 5] = np.gradient(x, DT), np.gradient(y, DT)
-        state[:, 6:9] = SIZES[kind]
+        state[:, 6:9] = SIZES[kind] if dims is None else dims
         ok = np.ones(STEPS, bool) if valid is None else valid
-        state[~ok] = -1.0
+        if fill is not None:
+            state[~ok] = fill
         self.states.append(state)
         self.valid.append(ok)
         self.types.append(kind)
@@ -455,6 +479,83 @@ def case_invalid_frames(rng: np.random.Generator) -> tuple:
     return scene, noisy(scene, rng, 6, sigma=0.05)
 
 
+def _steps(first: int = 0, last: int = STEPS, gap: tuple[int, int] | None = None) -> np.ndarray:
+    """Validity [91]: True on [first, last), False on the steps of ``gap`` [start, stop)."""
+    ok = np.zeros(STEPS, bool)
+    ok[first:last] = True
+    if gap:
+        ok[gap[0]:gap[1]] = False
+    return ok
+
+
+def _pedestrian_dims(rng: np.random.Generator) -> np.ndarray:
+    """Per-step box sizes [91, 3] of a pedestrian: length and width change every step (as WOMD's do)."""
+    base = np.array([0.8, 0.8, 1.8])
+    return base * (1 + 0.25 * np.sin(np.arange(STEPS)[:, None] * rng.uniform(0.1, 0.4, 3) + rng.uniform(0, 6, 3)))
+
+
+VALIDITY_KINDS = ("vanishes", "occluded", "no_history", "no_future", "pedestrian_sizes", "late_track")
+
+
+def case_validity(rng: np.random.Generator, kind: str) -> tuple:
+    """One object of a partial-validity ``kind`` right ahead of the SDC and beside an evaluated car.
+
+    vanishes: leaves the log at step 45; occluded: invalid on steps 40-47; no_history: first valid at the
+    current step; no_future: invalid after the current step; pedestrian_sizes: a pedestrian whose box
+    changes size every step; late_track: first valid at step 30 (not simulated). Its invalid steps keep its
+    trajectory, so that counting it while invalid would change the others' distances.
+    """
+    b = SceneBuilder(f"validity_{kind}")
+    straight_road(b, lanes=2)
+    b.agent(1, *drive(0.0, 0.0, 0.0, 9.0))  # 0: SDC
+    b.agent(1, *drive(2.0, 3.7, 0.0, 9.4))  # 1: evaluated, beside the SDC
+    b.agent(1, *drive(-12.0, 0.0, 0.0, 9.0))  # 2: not evaluated, behind
+    valid = {"vanishes": _steps(last=45), "occluded": _steps(gap=(40, 48)), "no_history": _steps(first=CURRENT),
+             "no_future": _steps(last=CURRENT + 1), "late_track": _steps(first=30)}.get(kind)
+    if kind == "pedestrian_sizes":
+        b.agent(2, *drive(9.0, -3.5, 0.0, 1.4), dims=_pedestrian_dims(rng))
+    else:
+        b.agent(1, *drive(8.0, 0.0, 0.0, 8.5), valid=valid, fill=None)  # 3: the object of this kind
+    predict = [1, 2] if kind == "late_track" else [1, 3]
+    scene = b.build(ego=0, predict=predict)
+    return scene, noisy(scene, rng, 8, sigma=0.1, heading_sigma=0.02, speed_jitter=0.3)
+
+
+def case_partly_valid(rng: np.random.Generator, replay: bool = False) -> tuple:
+    """Objects whose validity changes inside the window, pedestrians with per-step sizes, a cyclist, TYPE_OTHER.
+
+    A vehicle vanishes after step 50, one is occluded for 8 steps (40-47), one is first valid at the current
+    step, an evaluated one has no valid future, a track appears at step 30 (not simulated), a non-evaluated
+    one vanishes after step 60 (the vanishing and occluded ones keep their trajectory while invalid).
+    ``replay``: the log's future as the rollouts, invalid steps zero-filled (WOMD stores zeros there and the
+    official ``scenario_to_joint_scene`` copies invalid states as they are).
+    """
+    b = SceneBuilder("partly_valid_replay" if replay else "partly_valid")
+    straight_road(b, lanes=2)
+    b.feature(18, np.array([[28.0, -5.0], [32.0, -5.0], [32.0, 9.0], [28.0, 9.0]]))
+    b.agent(1, *drive(0.0, 0.0, 0.0, 9.0))  # 0: SDC
+    b.agent(1, *drive(11.0, 0.0, 0.0, 9.2), valid=_steps(last=51), fill=None)  # 1: vanishes at step 51
+    b.agent(1, *drive(4.0, 3.7, 0.0, 10.0, accel=-0.4), valid=_steps(gap=(40, 48)), fill=None)  # 2: occluded
+    b.agent(1, *drive(-9.0, 3.7, 0.0, 11.0), valid=_steps(first=CURRENT))  # 3: no history
+    b.agent(1, *drive(24.0, 0.0, 0.0, 8.0), valid=_steps(last=CURRENT + 1))  # 4: no valid future
+    b.agent(2, *drive(8.0, -3.6, 0.0, 1.3), dims=_pedestrian_dims(rng))  # 5
+    b.agent(2, *drive(30.0, -4.0, np.pi / 2, 1.1), dims=_pedestrian_dims(rng), valid=_steps(gap=(3, 6)))  # 6
+    b.agent(3, *drive(16.0, 5.2, 0.0, 5.0))  # 7: cyclist
+    b.agent(4, *drive(21.0, -2.9, 0.3, 0.0))  # 8: TYPE_OTHER, parked on the edge
+    b.agent(1, *drive(-2.0, 3.7, 0.0, 12.0), valid=_steps(first=30))  # 9: appears at step 30
+    b.agent(1, *drive(-16.0, 0.0, 0.0, 10.5), valid=_steps(last=61), fill=None)  # 10: not evaluated, leaves
+    scene = b.build(ego=0, predict=[1, 2, 3, 4, 5, 7])
+    if replay:
+        rolls = noisy(scene, rng, 4, sigma=0.0, heading_sigma=0.0)
+        idx = np.flatnonzero(scene.agent_valid[:, CURRENT])
+        for name, channel in (("x", 0), ("y", 1), ("z", 2), ("heading", 3)):
+            future = scene.agent_state[idx, CURRENT + 1:, channel]  # [A, 80]
+            ok = scene.agent_valid[idx, CURRENT + 1:]
+            rolls[name][:] = np.where(ok, future, 0.0)[None].astype(np.float32)
+        return scene, rolls
+    return scene, noisy(scene, rng, 8, sigma=0.1, heading_sigma=0.02, speed_jitter=0.3)
+
+
 def case_mixed_types(rng: np.random.Generator) -> tuple:
     b = SceneBuilder("mixed_types")
     straight_road(b, lanes=2)
@@ -481,8 +582,9 @@ def case_random(seed: int, rollouts: int) -> tuple:
 def build_cases() -> dict[str, tuple]:
     rng = np.random.default_rng(2024)
     cases = [case_following(rng), case_following(rng, replay=True), case_collision(rng), case_offroad_ring(rng),
-             case_red_light(rng), case_invalid_frames(rng), case_mixed_types(rng), case_random(1, 8),
-             case_random(2, 16)]
+             case_red_light(rng), case_invalid_frames(rng), case_mixed_types(rng), case_partly_valid(rng),
+             case_partly_valid(rng, replay=True), *(case_validity(rng, kind) for kind in VALIDITY_KINDS),
+             case_random(1, 8), case_random(2, 16)]
     return {scene.scenario_id: (scene, rolls) for scene, rolls in cases}
 
 
@@ -521,6 +623,7 @@ def arma_main(keep: Path | None) -> None:
         subprocess.run([OFFICIAL_PYTHON, __file__, "--official", str(folder)], check=True)
         subprocess.run([OFFICIAL_PYTHON, __file__, "--geometry", str(FIXTURES / "official_geometry.npz")], check=True)
         results = json.loads((folder / "official.json").read_text())
+        shutil.copyfile(folder / "official_features.npz", FIXTURES / "official_features.npz")
     results["source"] = {"package": "waymo-open-dataset-tf-2-12-0==1.6.7", "date": datetime.date.today().isoformat(),
                          "script": "scripts/official_realism_fixtures.py"}
     (FIXTURES / "official.json").write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
