@@ -2,18 +2,23 @@
 
 The scenario (built here): a 300 m × 300 m grid city of 3 × 3 four-lane roads — 310 map features
 (lanes, intersection connectors, road edges, road lines, crosswalks), ~44 000 map points, 72
-signals switching mid-horizon — with 63 agents (50 vehicles, 8 pedestrians, 5 cyclists; the SDC
-plus 8 tracks to predict are evaluated) and 32 rollouts × 80 steps (the log plus random-walk noise).
+signals switching mid-horizon — with 63 simulated agents (50 vehicles, 8 pedestrians with per-step box
+sizes, 5 cyclists; the SDC plus 8 tracks to predict are evaluated), some partly valid (5 leave at step 80,
+8 at step 60, 5 are occluded for 3 steps, 5 have no valid step before step 5), a 64th track that appears
+at step 30 (not simulated), and 32 rollouts × 80 steps (the log plus random-walk noise). The official
+scores of this scene are committed (``tests/fixtures/realism/official_womd_sized.json``, checked by
+tests/test_realism.py, which rebuilds the scene from this module).
 
 arma's ``score_scenario`` (2025 config) runs in a subprocess of its own so that its peak resident
 memory (ru_maxrss) is its own; the best of ``repeats`` calls is reported. The official time is
 measured in the same run when the official venv exists (``/work/official-venv`` or
 ``ARMA_OFFICIAL_PYTHON``; ``--no-official`` skips it); otherwise the committed measurement
-``benchmarks/realism_official_timing.json`` is used, and the output says which.
+``benchmarks/realism_official_timing.json`` (and the committed official scores) is used, and the output
+says which.
 
 Run: ``.venv/bin/python benchmarks/realism_metrics.py [repeats] [threads] [--no-official] [--write-official]``
 (defaults 3 and 1, score_scenario's default thread count; ``--write-official`` re-measures the official
-and rewrites the committed JSON).
+(3-8 min, 3.4-8 GB) and rewrites the committed timing JSON and the scores fixture).
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ LANES = (-5.55, -1.85, 1.85, 5.55)  # lane offsets from a road's axis (negative:
 EDGE = 7.4  # road half-width
 SPACING = 0.342  # m between map points
 NUM_AGENTS, NUM_PEDESTRIANS, NUM_CYCLISTS, NUM_PREDICT, NUM_ROLLOUTS = 63, 8, 5, 8, 32
+LATE_STEP = 30  # the extra track's first valid step
+FIXTURE = ROOT / "tests" / "fixtures" / "realism" / "official_womd_sized.json"
 
 
 def _segment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -102,13 +109,13 @@ def city_scene():
     features, connectors = city_map()
     lanes = [(k, p) for k, (t, p) in enumerate(features) if t == 2 and len(p) > 60]
     t = (np.arange(STEPS) - CURRENT) * DT
-    state = np.zeros((NUM_AGENTS, STEPS, 9))
-    types = np.ones(NUM_AGENTS, np.int8)
+    state = np.zeros((NUM_AGENTS + 1, STEPS, 9))
+    types = np.ones(NUM_AGENTS + 1, np.int8)
     types[1:1 + NUM_PEDESTRIANS] = 2
     types[1 + NUM_PEDESTRIANS:1 + NUM_PEDESTRIANS + NUM_CYCLISTS] = 3
     sizes = {1: (4.6, 2.0, 1.7), 2: (0.7, 0.7, 1.8), 3: (1.9, 0.8, 1.7)}
     placed: list[np.ndarray] = []
-    for i in range(NUM_AGENTS):
+    for i in range(NUM_AGENTS + 1):  # the last one is the late track
         while True:  # a lane position at least 8 m from every agent placed so far
             k, pts = lanes[rng.integers(len(lanes))]
             j = rng.integers(5, len(pts) - 5)
@@ -127,10 +134,16 @@ def city_scene():
         state[i, :, 3] = heading
         state[i, :, 4], state[i, :, 5] = speed * np.cos(heading), speed * np.sin(heading)
         state[i, :, 6:9] = sizes[int(types[i])]
-    valid = np.ones((NUM_AGENTS, STEPS), bool)
-    valid[50:, 60:] = False  # some leave
-    valid[45:50, :5] = False  # some appear
-    state[~valid] = -1.0
+    pedestrians = slice(1, 1 + NUM_PEDESTRIANS)
+    wobble = 1 + 0.2 * np.sin(np.arange(STEPS)[None, :, None] * rng.uniform(0.1, 0.5, (NUM_PEDESTRIANS, 1, 3)))
+    state[pedestrians, :, 6:9] *= wobble  # WOMD pedestrian boxes change size from step to step
+    valid = np.ones((NUM_AGENTS + 1, STEPS), bool)
+    valid[50:55, 80:] = False  # leave at step 80 (80 valid steps)
+    valid[55:NUM_AGENTS, 60:] = False  # leave at step 60
+    valid[40:45, 40:43] = False  # occluded for 3 steps (88 valid steps)
+    valid[45:50, :5] = False  # appear at step 5
+    valid[NUM_AGENTS, :LATE_STEP] = False  # appears at step 30: not simulated
+    state[~valid] = 0.0  # as arma's WOMD reader stores invalid states
     k = len(features)
     counts = [len(p) for _, p in features]
     points = np.zeros((sum(counts), 3))
@@ -138,9 +151,9 @@ def city_scene():
     signal_state = np.stack([np.where(g, 6, 4) for _, g, _ in connectors], axis=1).astype(np.int8)
     scene = Scene(
         scenario_id="womd_sized", timestamps=np.arange(STEPS) * DT, current_index=CURRENT,
-        agent_id=(np.arange(NUM_AGENTS) + 1000).astype(np.int64), agent_type=types,
+        agent_id=(np.arange(NUM_AGENTS + 1) + 1000).astype(np.int64), agent_type=types,
         agent_state=state.astype(np.float32), agent_valid=valid, ego_index=0,
-        predict_index=np.asarray(rng.choice(np.arange(1, 45), NUM_PREDICT, replace=False), np.int64),
+        predict_index=np.asarray([*rng.choice(np.arange(1, 40), NUM_PREDICT - 2, replace=False), 41, 52], np.int64),
         interest_index=np.zeros(0, np.int64), map_points=points.astype(np.float32),
         map_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
         map_id=(np.arange(k) + 1).astype(np.int64), map_type=np.asarray([f[0] for f in features], np.int16),
@@ -216,6 +229,40 @@ def describe(scene) -> str:
             f"{NUM_ROLLOUTS} rollouts x 80 steps")
 
 
+def fingerprint(scene, rolls: dict[str, np.ndarray]) -> dict[str, float]:
+    """Sums that change when the generated scene or rollouts do (the committed official scores are then stale)."""
+    arrays = {"agent_state": scene.agent_state, "agent_valid": scene.agent_valid, "map_points": scene.map_points,
+              **{k: rolls[k] for k in ("x", "y", "heading")}}
+    return {k: float(np.abs(v.astype(np.float64)).sum()) for k, v in arrays.items()}
+
+
+def machine() -> str:
+    """The CPU model (lscpu's "Model name") and core count."""
+    names = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+             if line.startswith("model name")] if Path("/proc/cpuinfo").exists() else []
+    return f"{names[0] if names else platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+
+
+def write_official(official: dict) -> None:
+    """Commit a fresh official measurement: the timing JSON and the scores fixture of tests/test_realism.py."""
+    scene = city_scene()
+    OFFICIAL_JSON.write_text(json.dumps({
+        "seconds": round(official["seconds"], 1), "cpu_seconds": round(official["cpu_seconds"], 1),
+        "peak_rss_mb": round(official["peak_rss_mb"]), "load_average_after": round(os.getloadavg()[0], 2),
+        "metametric": official["metrics"]["metametric"], "scene": describe(scene),
+        "package": "waymo-open-dataset-tf-2-12-0==1.6.7 (TF 2.13, CPU)", "config": "2025", "machine": machine(),
+        "date": datetime.date.today().isoformat()}, indent=1) + "\n")
+    FIXTURE.write_text(json.dumps({
+        "scene": describe(scene), "generator": "benchmarks/realism_metrics.py city_scene() + city_rollouts()",
+        "fingerprint": fingerprint(scene, city_rollouts(scene)), "configs": official["configs"],
+        "source": {"package": "waymo-open-dataset-tf-2-12-0==1.6.7", "date": datetime.date.today().isoformat(),
+                   "command": "benchmarks/realism_metrics.py 1 --write-official"}}, indent=1, sort_keys=True) + "\n")
+
+
+def largest_deviation(ours: dict[str, float], official: dict[str, float]) -> float:
+    return max(abs(v - ours[k]) for k, v in official.items() if k in ours)
+
+
 def main() -> None:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     if "--worker" in sys.argv:
@@ -224,8 +271,7 @@ def main() -> None:
     repeats = int(args[0]) if args else 3
     threads = int(args[1]) if len(args) > 1 else 1
     sys.path.insert(0, str(ROOT / "src"))
-    print(f"scene: {describe(city_scene())}; CPU: {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores")
+    print(f"scene: {describe(city_scene())}; CPU: {machine()}")
     proc = subprocess.run([sys.executable, __file__, "--worker", str(repeats), str(threads)], capture_output=True,
                           text=True, check=True)
     ours = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -238,19 +284,14 @@ def main() -> None:
         official = measure_official(python)
         source = f"measured now with {python}"
         if "--write-official" in sys.argv:
-            OFFICIAL_JSON.write_text(json.dumps({
-                "seconds": round(official["seconds"], 1), "cpu_seconds": round(official["cpu_seconds"], 1),
-                "peak_rss_mb": round(official["peak_rss_mb"]), "load_average_after": round(os.getloadavg()[0], 2),
-                "metametric": official["metrics"]["metametric"], "scene": describe(city_scene()),
-                "package": "waymo-open-dataset-tf-2-12-0==1.6.7 (TF 2.13, CPU)", "config": "2025",
-                "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-                "date": datetime.date.today().isoformat()}, indent=1) + "\n")
-        deviation = max(abs(v - ours["metrics"][k]) for k, v in official["metrics"].items() if k in ours["metrics"])
-        print(f"official metametric {official['metrics']['metametric']:.6f}; largest |arma - official| over all "
-              f"{len(official['metrics'])} fields: {deviation:.2e}")
+            write_official(official)
+        scores = official["configs"]["2025"]
     else:
         official = json.loads(OFFICIAL_JSON.read_text())
         source = f"committed measurement {OFFICIAL_JSON.name} ({official['machine']}, {official['date']})"
+        scores = json.loads(FIXTURE.read_text())["configs"]["2025"]
+    print(f"official metametric {scores['metametric']:.6f} ({source}); largest |arma - official| over all "
+          f"{len(scores)} fields and buckets (2025): {largest_deviation(ours['metrics'], scores):.2e}")
     print(f"official: {official['seconds']:.1f} s wall, {official['cpu_seconds']:.1f} s CPU, peak RSS "
           f"{official['peak_rss_mb']:.0f} MB — {source}")
     print(f"speed-up: {official['seconds'] / ours['seconds']:.0f}x wall, "
