@@ -1,11 +1,13 @@
 """arma.metrics.realism: agreement with the official Waymo code (committed fixtures), known answers, bad input.
 
 The fixtures under tests/fixtures/realism were scored by waymo-open-dataset 1.6.7 with
-scripts/official_realism_fixtures.py (which also documents how to regenerate them).
+scripts/official_realism_fixtures.py (which also documents how to regenerate them); the WOMD-sized
+scene is rebuilt from benchmarks/realism_metrics.py, only its official scores are stored.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 from dataclasses import replace
@@ -34,10 +36,15 @@ from arma.metrics.realism.map_features import polyline_segments, signed_distance
 from arma.metrics.realism.spatial import SegmentIndex, segment_samples
 from arma.metrics.realism.traffic_light import nearest_lane, polyline_lanes
 
-FIXTURES = Path(__file__).parent / "fixtures" / "realism"
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURES = ROOT / "tests" / "fixtures" / "realism"
 OFFICIAL = json.loads((FIXTURES / "official.json").read_text())
 GEOMETRY = dict(np.load(FIXTURES / "official_geometry.npz"))  # feature-level inputs and official outputs
+OFFICIAL_DISTANCE = dict(np.load(FIXTURES / "official_features.npz"))  # "<case>/distance_to_nearest_object"
+WOMD_SIZED = json.loads((FIXTURES / "official_womd_sized.json").read_text())
 CASES = sorted(OFFICIAL["cases"])
+PARTLY_VALID = ("partly_valid", "partly_valid_replay", "validity_vanishes", "validity_occluded",
+                "validity_no_history", "validity_no_future", "validity_pedestrian_sizes", "validity_late_track")
 TOLERANCE = 1e-5
 STEPS, CURRENT = 91, 10
 
@@ -83,6 +90,58 @@ def test_matches_official(case: str, year: str) -> None:
 def test_aggregate_matches_official(year: str) -> None:
     got = aggregate([ours(case, year) for case in CASES], config=year)
     assert_close(got, OFFICIAL["aggregate"][year], f"aggregate / {year}")
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_distance_to_nearest_object_matches_official_per_step(case: str) -> None:
+    """Log and every rollout, every evaluated object and step (partly valid logs: which objects count when)."""
+    want = OFFICIAL_DISTANCE[f"{case}/distance_to_nearest_object"]  # [1 + R, E, 80]
+    got = features(case).distance_to_nearest_object.numpy()
+    cap = 40.0  # features() reports distances past the histogram's top as 1e10, as the official's empty steps
+    np.testing.assert_allclose(np.minimum(got, cap), np.minimum(want, cap), atol=5e-4, rtol=0, err_msg=case)
+
+
+def test_partly_valid_fixtures_hold_each_kind() -> None:
+    """The partial-validity fixtures hold what they are named for (else agreeing on them proves little)."""
+    assert set(PARTLY_VALID) <= set(CASES)
+    for case in PARTLY_VALID[2:]:  # one object of the named kind each
+        assert not fixture(case)[0].agent_valid.all() or case == "validity_pedestrian_sizes", case
+    scene, _ = fixture("partly_valid")
+    valid, cur = scene.agent_valid, scene.current_index
+    sim = valid[:, cur]
+    assert (~valid[sim, cur + 1:]).any(axis=1).sum() >= 3  # vanishing, occluded, no future
+    assert (sim & ~valid[:, :cur].any(axis=1)).any()  # no history
+    assert (~sim & valid[:, 30]).any()  # the late track
+    evaluated = np.isin(scene.agent_id, evaluated_object_ids(scene))
+    assert (evaluated & sim & ~valid[:, cur + 1:].any(axis=1)).any()  # evaluated, no valid future
+    pedestrian = scene.agent_type == 2
+    assert (np.ptp(scene.agent_state[pedestrian, cur + 1:, 6], axis=1) > 0.1).all()  # per-step sizes
+    assert set(scene.agent_type.tolist()) >= {1, 2, 3, 4}
+    replay_scene, replay = fixture("partly_valid_replay")
+    sim_valid = replay_scene.agent_valid[replay_scene.agent_valid[:, cur], cur + 1:]  # [A, 80]
+    assert (replay["x"][:, ~sim_valid] == 0).all() and (~sim_valid).any()  # zero-filled invalid steps
+
+
+def _womd_sized() -> tuple[Scene, dict[str, np.ndarray]]:
+    """The WOMD-sized scene and rollouts of benchmarks/realism_metrics.py (generated, not stored)."""
+    spec = importlib.util.spec_from_file_location("realism_benchmark", ROOT / "benchmarks" / "realism_metrics.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    scene = bench.city_scene()
+    rolls = bench.city_rollouts(scene)
+    assert bench.fingerprint(scene, rolls) == pytest.approx(WOMD_SIZED["fingerprint"], rel=1e-9), (
+        "the benchmark's scene changed: rescore it (benchmarks/realism_metrics.py 1 --write-official)")
+    return scene, rolls
+
+
+def test_womd_sized_scene_matches_official() -> None:
+    """63 simulated agents (some leave, are occluded or appear late), 310 map features, 32 × 80 rollouts."""
+    scene, r = _womd_sized()
+    assert simulated_object_ids(scene).size >= 60 and scene.num_map_features >= 300 and r["x"].shape[0] == 32
+    assert not scene.agent_valid[scene.agent_valid[:, CURRENT]].all()
+    f = compute_features(scene, r["object_id"], r["x"], r["y"], r["z"], r["heading"], distance_cap=40.0)
+    for year in ("2024", "2025"):
+        assert_close(score_features(f, config=year), WOMD_SIZED["configs"][year], f"womd_sized / {year}")
 
 
 def _f64(a: np.ndarray) -> torch.Tensor:
@@ -379,6 +438,20 @@ def test_bad_input_raises(change: str, field: str) -> None:
     with pytest.raises(ValueError, match=f"scene 'invalid_frames', field '{field}'") as info:
         _score(scene, r)
     assert isinstance(info.value, SceneError) and info.value.field == field
+
+
+def test_bad_object_ids_are_named() -> None:
+    """Rollouts without the sim agent that has no valid future, or naming the late track, are refused by id."""
+    scene, r = fixture("partly_valid")
+    cur = scene.current_index
+    no_future = scene.agent_id[scene.agent_valid[:, cur] & ~scene.agent_valid[:, cur + 1:].any(axis=1)][0]
+    late = scene.agent_id[~scene.agent_valid[:, cur]][0]
+    keep = r["object_id"] != no_future
+    with pytest.raises(SceneError, match=rf"sim agents \[{no_future}\] are missing"):
+        _score(scene, {"object_id": r["object_id"][keep], **{k: r[k][:, keep] for k in ("x", "y", "z", "heading")}})
+    named = {**r, "object_id": np.where(keep, r["object_id"], late)}
+    with pytest.raises(SceneError, match=rf"ids \[{late}\] are not valid at the current step"):
+        _score(scene, named)
 
 
 def test_unknown_config() -> None:

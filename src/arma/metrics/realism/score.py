@@ -89,6 +89,9 @@ def _features(b: Batch, scene: Scene, quirks: Quirks, distance_cap: float | None
     ev, cur, future = b.eval_index, b.current_index, b.future
     x, y, z, heading, valid = (t[:, ev] for t in (b.x, b.y, b.z, b.heading, b.valid))  # [S, E, T]
     length, width, height = (t[ev] for t in (b.length, b.width, b.height))  # [E, T]
+    # Every sim agent (valid at the current step: a later track never counts) at the steps it is valid (the log's
+    # validity for the log, all steps for rollouts), with its current-step box, as the official
+    # metric_features.compute_metric_features passes them to compute_distance_to_nearest_object.
     dist = distance_to_nearest_object(future(b.x), future(b.y), future(b.heading), future(b.length),
                                       future(b.width), future(b.valid), ev, beyond=distance_cap)
     ttc = time_to_collision(b.x[..., cur:], b.y[..., cur:], b.heading[..., cur:], b.length[:, cur:],
