@@ -3,7 +3,7 @@
 # return_window frames after the labeler sees the injected maneuver end.
 name: intent
 split: val
-list: ${paths.root_dir}/lists/decision-${data.name}-${eval.split}-v1.json
+list: ${paths.root_dir}/lists/decision-${data.name}-${eval.split}-v2.json
 limit_scenes: null         # per part: split scenes and listed maneuver scenes (null = all)
 num_rollouts: 10
 num_steps: 80

@@ -11,10 +11,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from arma.evaluation.counterfactuals import CounterfactualRule
+from arma.evaluation.decision_onset import OnsetRule
 from arma.rollout.plan import SOURCES
 from arma.rollout.sampling import SamplingConfig
 
 EVAL_KINDS = ("decision", "realism", "intent", "decision_list")
+PROTOCOLS = ("paper", "hold")  # decision: the target forced for inject_frames frames, or over the whole horizon
 REALISM_CONFIGS = ("2024", "2025")
 
 
@@ -31,6 +34,9 @@ class EvalConfig:
     num_steps: int = 80
     batch_size: int = 1  # scenes per rollout batch
     inject_frames: int = 1  # decision / intent: frames the target is forced from the current one (then sampled)
+    protocol: str = "paper"  # decision: paper (inject_frames, then the model's own) | hold (forced over the horizon)
+    no_injection: bool = True  # decision: also sample each scene with no injection, same seed (the injection gain)
+    counterfactuals: bool = True  # decision: also inject the list's counterfactual targets (v2 lists)
     ego: str = "sampled"  # realism: meta-action source of the ego (sampled / log / foundation)
     others: str = "foundation"  # meta-action source of the other agents
     config: str = "2025"  # realism: sim-agents challenge config
@@ -40,6 +46,8 @@ class EvalConfig:
     return_window: int = 30  # intent: frames after a maneuver ends within which keep lane must return
     viewer_scenes: builtins.list[str] = field(default_factory=builtins.list)  # decision: ids -> viewers/<id>.html
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    onset: OnsetRule = field(default_factory=OnsetRule)  # decision_list: the onset rule of maneuver targets
+    counterfactual: CounterfactualRule = field(default_factory=CounterfactualRule)  # decision_list: the map search
 
     def __post_init__(self) -> None:
         if self.name not in EVAL_KINDS:
@@ -52,6 +60,8 @@ class EvalConfig:
         for key in ("ego", "others"):
             if getattr(self, key) not in SOURCES:
                 raise ValueError(f"eval.{key}={getattr(self, key)!r}: must be one of {list(SOURCES)}")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"eval.protocol={self.protocol!r}: must be one of {list(PROTOCOLS)}")
         if self.config not in REALISM_CONFIGS:
             raise ValueError(f"eval.config={self.config!r}: must be one of {list(REALISM_CONFIGS)}")
         if not all(isinstance(v, str) for v in self.viewer_scenes):
@@ -77,6 +87,23 @@ def _type_ok(value: Any, hint: Any) -> bool:
     return isinstance(value, hint)
 
 
+NESTED = {"onset": OnsetRule, "counterfactual": CounterfactualRule}  # eval.<key>: a mapping of that dataclass
+
+
+def _nested(key: str, value: Any) -> Any:
+    """The dataclass of ``eval.<key>`` from its mapping (unknown keys and wrong types fail naming the key)."""
+    cls = NESTED[key]
+    if not isinstance(value, Mapping):
+        raise ValueError(f"eval.{key}={value!r}: must be a mapping of {[f.name for f in dataclasses.fields(cls)]}")
+    hints, names = typing.get_type_hints(cls), {f.name for f in dataclasses.fields(cls)}
+    for name, item in value.items():
+        if name not in names:
+            raise ValueError(f"eval.{key}.{name}: unknown key (keys: {sorted(names)})")
+        if not _type_ok(item, hints[name]) or item < 0:
+            raise ValueError(f"eval.{key}.{name}={item!r}: expected a non-negative {hints[name]}")
+    return cls(**{name: float(item) for name, item in value.items()})
+
+
 def eval_config(values: Mapping[str, Any]) -> EvalConfig:
     """Validate a plain mapping of the ``eval`` group (unknown keys and wrong types fail naming the key)."""
     values = dict(values)
@@ -88,6 +115,7 @@ def eval_config(values: Mapping[str, Any]) -> EvalConfig:
     sampling = values.pop("sampling", None)
     if sampling is not None and not isinstance(sampling, Mapping):
         raise ValueError(f"eval.sampling={sampling!r}: must be a mapping of temperature, top_k, top_p")
+    nested = {key: _nested(key, values.pop(key)) for key in NESTED if values.get(key) is not None}
     for key, value in values.items():
         if not _type_ok(value, hints[key]):
             raise ValueError(f"eval.{key}={value!r}: expected {hints[key]}")
@@ -95,4 +123,4 @@ def eval_config(values: Mapping[str, Any]) -> EvalConfig:
         parsed = SamplingConfig.from_mapping(sampling)
     except ValueError as err:
         raise ValueError(f"eval.{err}") from None
-    return EvalConfig(**values, sampling=parsed)
+    return EvalConfig(**values, **nested, sampling=parsed)

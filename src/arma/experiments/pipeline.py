@@ -15,6 +15,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from arma.evaluation.decision_list import list_name
 from arma.experiments.plan import EVAL_TASKS, Profile, Variant, profile_from, variants_from
 from arma.experiments.runs import Job, ensure, run_always
 
@@ -62,7 +63,7 @@ def train_job(root: Path, profile: Profile, variant: Variant, seed: int, common:
 def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str, ...], dry: bool) -> Path:
     """The benchmark list of the profile's data: the committed ``lists/`` file, else one mined into the profile's
     folder (once; the mining is deterministic)."""
-    committed = scripts / "lists" / f"decision-{profile.data}-val-v1.json"
+    committed = scripts / "lists" / list_name(profile.data, "val")
     if committed.is_file():
         return committed
     mined = root / "lists" / committed.name
@@ -72,11 +73,11 @@ def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str
     return mined
 
 
-def eval_job(root: Path, profile: Profile, task: str, variant: str, seed: int, common: tuple[str, ...]) -> Job:
-    ckpt = last_ckpt(root, profile, variant, seed)
+def eval_job(root: Path, profile: Profile, task: str, variant: Variant, seed: int, common: tuple[str, ...]) -> Job:
+    ckpt = variant.replay or last_ckpt(root, profile, variant.name, seed)
     overrides = (f"data={profile.data}", f"eval={task}", f"ckpt={ckpt}", f"seed={seed}", *common,
                  *profile.evaluate.get(task, ()))
-    return Job("evaluate.py", eval_dir(root, task, variant, seed), overrides)
+    return Job("evaluate.py", eval_dir(root, task, variant.name, seed), overrides)
 
 
 def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
@@ -96,11 +97,13 @@ def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
         run_always("prepare.py",
                    [*profile.prepare, *common, f"hydra.run.dir={root / 'prepare' / profile.data}"], scripts, dry)
     for variant in chain(variants, str(cfg.variant)):
+        if variant.replay is not None:  # nothing to train
+            continue
         job = train_job(root, profile, variant, seed, common)
         done[str(job.run_dir)] = ensure(job, scripts, dry)
     for task in evals:
         extra = (f"eval.list={decision_list(scripts, root, profile, common, dry)}",) if task == "decision" else ()
-        job = eval_job(root, profile, task, str(cfg.variant), seed, (*common, *extra))
+        job = eval_job(root, profile, task, variants[str(cfg.variant)], seed, (*common, *extra))
         done[str(job.run_dir)] = ensure(job, scripts, dry)
     log.info("cell %s seed %d (profile %s): %s", cfg.variant, seed, profile.name, done)
     return done

@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from arma.data.scene import Scene
 from arma.data.split import scene_files
+from arma.evaluation.decision_list import list_name
 from arma.evaluation.generate import (
     FOUNDATION,
     check_frames,
@@ -90,7 +91,7 @@ class Artefacts:
 
     def decision_list(self, split: str = "val") -> Path:
         """The decision benchmark's scene list of this data (as conf/eval/decision.yaml names it)."""
-        return ROOT / "lists" / f"decision-{self.data}-{split}-v1.json"
+        return ROOT / "lists" / list_name(self.data, split)
 
     def pick_scene(self, action: str, split: str = "val") -> str:
         """ARMA_SCENE when set, else the first scene of the decision list whose ego performs ``action`` (a
