@@ -37,7 +37,7 @@ demo: $(STAMP)
 # are skipped.
 paper: $(STAMP)
 	$(BIN)/python pipeline.py profile=$(PROFILE) variant=foundation 'evals=[]' hydra.run.dir=$(PAPER)/pipeline
-	@for t in table1 table2 table3 table4; do \
+	@for t in table1 table2 table3 table4 control; do \
 		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) prepare=false \
 			hydra.sweep.dir=$(PAPER)/sweeps/$$t || exit 1; done
 	$(BIN)/python tables.py profile=$(PROFILE) hydra.run.dir=$(PAPER)/tables/hydra

@@ -26,3 +26,7 @@ variants:
   joint_nohist: {train: [stage=joint, model.hist_ma=false]}
   long_interval: {train: [stage=long_interval]}                                # AR + LI
   regression: {train: [model=regression, stage=regression]}                    # Reg + LI
+  # The control rows (sweeps/table/control.yaml): no training, scored as evaluate.py ckpt=<replay>.
+  log: {replay: log}                                                           # the logged futures
+  momentum: {replay: momentum}                                                 # constant speed + yaw rate
+  constant_velocity: {replay: constant_velocity}                               # constant speed, straight

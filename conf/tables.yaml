@@ -11,4 +11,4 @@ task_name: tables
 root: ${paths.log_dir}/paper/${profile.name}     # searched recursively
 dataset: ${profile.data}                         # the runs of this dataset (data.name)
 out: ${root}/tables
-tables: [table1, table2, table3, table4]
+tables: [table1, table2, table3, table4, control]

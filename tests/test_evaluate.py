@@ -18,11 +18,13 @@ from arma.data.womd.submission import read_rollouts
 from arma.evaluation.config import eval_config
 from arma.evaluation.decision import VIEWER_DIR
 from arma.evaluation.decision_list import build_list, ego_target, read_list, sumo_confirms
+from arma.evaluation.decision_onset import momentum_labels
 from arma.evaluation.generate import scene_file
 from arma.evaluation.judge import Bounds, judge_scene
 from arma.evaluation.results import PER_SCENE_DIR
 from arma.evaluation.scenes import cache_index
 from arma.labels import label_meta_actions
+from arma.labels.config import label_config
 from arma.metrics.realism import aggregate, score_scenario
 from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.preprocess.cache import load_sample
@@ -64,6 +66,9 @@ def test_list_is_deterministic_balanced_and_confirmed(sumo_tiny_root: Path, deci
     assert sum(doc["counts"].values()) == len(doc["scenes"]) > 0
     assert len(doc["counts"]) == 5 and sum(v >= 1 for v in doc["counts"].values()) >= 2  # a mix of classes
     assert sum(doc["skipped"].values()) + len(doc["scenes"]) == 10  # every val scene accounted for
+    allowed = sum(len(s["counterfactuals"]) for s in doc["scenes"])
+    assert allowed == sum(doc["counterfactual_counts"].values())
+    assert allowed + sum(doc["skipped_counterfactuals"].values()) == 4 * len(doc["scenes"])  # every other class
     for target, _, scene in _listed(sumo_tiny_root, decision_list):
         assert sumo_confirms(scene, target) is True
         assert ego_target(scene, label_meta_actions(scene)) == target
@@ -95,18 +100,23 @@ def _metrics(out: Path) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
+def _records(out: Path) -> list[dict]:
+    return [json.loads(line) for path in sorted((out / PER_SCENE_DIR).iterdir())
+            for line in path.read_text().splitlines()]
+
+
 def _check_decision_run(out: Path, decision_list: Path) -> dict:
     """metrics.json, per_scene.csv and the per-scene records of a finished eval=decision run agree."""
     m = _metrics(out)
     listed = len(read_list(decision_list))
+    items = listed + sum(len(c.counterfactuals) for c in read_list(decision_list))
     assert m["scenes"] == listed
     for key in ("recall", "precision", "map"):
         assert 0.0 <= m[key] <= 1.0
     assert m["map"] == pytest.approx((m["recall"] + m["precision"]) / 2)
     rows = (out / "per_scene.csv").read_text().strip().splitlines()
-    assert len(rows) == listed + 1
-    records = [json.loads(line) for path in sorted((out / PER_SCENE_DIR).iterdir())
-               for line in path.read_text().splitlines()]
+    assert len(rows) == items + 1
+    records = [r for r in _records(out) if not r["part"]]  # the logged targets (the counterfactuals: their own rows)
     assert all(r["samples"] == ROLLOUTS and 0 <= r["reasonable"] <= r["performed"] <= ROLLOUTS for r in records)
     assert all(np.asarray(r["ego_labels"]).shape == (ROLLOUTS, 80) for r in records)
     recall = np.mean([r["performed"] == r["samples"] for r in records])
@@ -127,7 +137,8 @@ def test_decision_for_every_model_kind(sumo_tiny_root: Path, tiny_checkpoints: d
     _evaluate(sumo_tiny_root, out, "eval=decision", f"ckpt={ckpt}", f"eval.list={decision_list}",
               f"eval.num_rollouts={ROLLOUTS}", f"eval.viewer_scenes=[{chosen}]")
     m = _check_decision_run(out, decision_list)
-    assert m["eval_scenes_this_run"] == len(read_list(decision_list))
+    assert m["eval_scenes_this_run"] == len(read_list(decision_list)) + sum(
+        len(c.counterfactuals) for c in read_list(decision_list))
     assert [p.name for p in (out / VIEWER_DIR).iterdir()] == [f"{chosen}.html"]   # the chosen scene only
     page = (out / VIEWER_DIR / f"{chosen}.html").read_text()
     payload = json.loads(re.search(rf'id="{PAYLOAD_ID}">(.*?)</script>', page, re.S).group(1))
@@ -144,6 +155,30 @@ def test_decision_for_every_model_kind(sumo_tiny_root: Path, tiny_checkpoints: d
         assert m["recall"] == 1.0 and m["sample_follow_rate"] == 1.0
 
 
+def test_momentum_rows_are_the_extrapolations_the_list_was_mined_against(
+        sumo_tiny_root: Path, decision_list: Path, tmp_path: Path) -> None:
+    """ckpt=momentum / constant_velocity extrapolate the ego from the cached batch; the list's onset rule does it
+    from the scene: the two give the same labels, so neither momentum row performs a listed maneuver target; a
+    replay has no control input and is its own no-injection row."""
+    scenes = {s.scenario_id: s for _, _, s in _listed(sumo_tiny_root, decision_list)}
+    for row, kind in enumerate(("constant_velocity", "momentum")):
+        out = tmp_path / kind
+        _evaluate(sumo_tiny_root, out, "eval=decision", f"ckpt={kind}", f"eval.list={decision_list}",
+                  "eval.num_rollouts=1")
+        m = _metrics(out)
+        for record in _records(out):
+            scene = scenes[record["scenario_id"]]
+            expected = momentum_labels(scene, label_config(None), 0.1)[row]
+            assert record["ego_labels"] == [expected.tolist()], (kind, record["scenario_id"])
+            assert record["free_performed"] == record["performed"]
+            if not record["part"] and record["target"] != "keep_lane":
+                assert record["performed"] == 0, (kind, record["scenario_id"])
+        assert m["injection_gain"] == 0.0 and m["scenes"] == len(read_list(decision_list))
+    proc = _evaluate(sumo_tiny_root, tmp_path / "hold", "eval=decision", "ckpt=momentum",
+                     f"eval.list={decision_list}", "eval.protocol=hold", check=False)
+    assert "eval.protocol='hold'" in _error(proc) and "no control input" in _error(proc)
+
+
 def test_resume_ddp_and_seeds(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path], decision_list: Path,
                               tmp_path: Path) -> None:
     """An interrupted run resumes to the same result; two processes give what one gives; a run directory refuses
@@ -153,6 +188,11 @@ def test_resume_ddp_and_seeds(sumo_tiny_root: Path, tiny_checkpoints: dict[str, 
     full = tmp_path / "full"
     _evaluate(sumo_tiny_root, full, *args)
     first = _check_decision_run(full, decision_list)
+    records = _records(full)
+    counterfactual = [r for r in records if r["part"]]
+    assert len(counterfactual) == sum(len(c.counterfactuals) for c in read_list(decision_list))
+    assert all(0 <= r["free_performed"] <= r["samples"] for r in records)  # the no-injection row, same scenes
+    assert first["injection_gain"] == pytest.approx(first["sample_follow_rate"] - first["free_follow_rate"])
     log = full / PER_SCENE_DIR / "rank-0.jsonl"
     lines = log.read_text().splitlines(keepends=True)
     log.write_text("".join(lines[:2]) + lines[2][:25])  # two scenes done, the third torn mid-write

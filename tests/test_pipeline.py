@@ -34,8 +34,9 @@ def test_chain_builds_skips_and_resumes(sumo_tiny_root: Path, tmp_path: Path) ->
     config = (meta / "config_resolved.yaml").read_text()
     assert f"ckpt: {foundation / 'checkpoints' / 'last.ckpt'}" in config and "name: meta" in config
     summary = json.loads((evaluation / "metrics.json").read_text())
-    assert summary["eval_scenes_this_run"] == 2 and 0.0 <= summary["map"] <= 1.0
-    assert (root / "lists" / "decision-sumo_tiny-val-v1.json").is_file()
+    items = summary["scenes"] + summary.get("counterfactual/scenes", 0)  # a counterfactual injection: an item
+    assert summary["scenes"] == 2 and summary["eval_scenes_this_run"] == items and 0.0 <= summary["map"] <= 1.0
+    assert (root / "lists" / "decision-sumo_tiny-val-v2.json").is_file()
     stamps = {p: (p / STAMP).stat().st_mtime_ns for p in (foundation, meta, evaluation)}
 
     again = _cell(sumo_tiny_root, logs)
@@ -48,7 +49,7 @@ def test_chain_builds_skips_and_resumes(sumo_tiny_root: Path, tmp_path: Path) ->
     log = resumed.stdout + resumed.stderr
     assert "resuming:" in log and "ckpt_path=last" in log
     assert "fit" in json.loads((meta / "metrics.json").read_text())
-    assert json.loads((evaluation / "metrics.json").read_text())["eval_scenes_resumed"] == 2
+    assert json.loads((evaluation / "metrics.json").read_text())["eval_scenes_resumed"] == items
 
     conflict = _cell(sumo_tiny_root, logs, "profile.evaluate.decision=['eval.limit_scenes=1']", check=False)
     assert conflict.returncode != 0 and f"{evaluation} holds a run of other overrides" in conflict.stderr
@@ -58,6 +59,12 @@ def test_chain_builds_skips_and_resumes(sumo_tiny_root: Path, tmp_path: Path) ->
     assert f"ckpt: {foundation / 'checkpoints' / 'last.ckpt'}" in (root / "train" / "meta-s1" /
                                                                    "config_resolved.yaml").read_text()
     assert "finished, skipped" in second.stdout + second.stderr
+
+    _cell(sumo_tiny_root, logs, "variant=momentum")    # a control row: nothing to train, scored as ckpt=momentum
+    assert not (root / "train" / "momentum-s0").exists()
+    control = root / "eval" / "decision" / "momentum-s0"
+    assert json.loads((control / "eval_identity.json").read_text())["ckpt"] == "momentum"
+    assert json.loads((control / "metrics.json").read_text())["injection_gain"] == 0.0
 
     tables = run_script("tables.py", "profile=tiny", f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'h'}")
     row = next(line for line in tables.stdout.splitlines() if line.startswith("| ✓ | ✓ |"))
@@ -87,6 +94,11 @@ def test_variants_and_profiles_are_checked() -> None:
         variants_from({"meta": {"train": [], "needs": "nothing"}})
     with pytest.raises(ValueError, match="variants.meta.steps: unknown key"):
         variants_from({"meta": {"train": [], "steps": 3}})
+    with pytest.raises(ValueError, match="variants.cv.replay='straight'"):
+        variants_from({"cv": {"replay": "straight"}})
+    with pytest.raises(ValueError, match="variants.cv.replay='momentum': one of"):
+        variants_from({"cv": {"replay": "momentum", "train": ["stage=meta"]}})
+    assert variants_from({"cv": {"replay": "momentum"}})["cv"].replay == "momentum"
     with pytest.raises(ValueError, match="profile.evaluate.realsim: no such evaluation"):
         profile_from({"name": "x", "data": "sumo", "evaluate": {"realsim": []}}, variants)
     with pytest.raises(ValueError, match="profile.train: expected a list of override strings"):

@@ -1,6 +1,13 @@
 """``eval=decision``: the decision-following benchmark (paper §5.2, App. D). For every listed scene the target is
-injected into the ego at the current frame, N futures are sampled with the other agents on the foundation, and
-each sampled ego future is judged by the labeler (:mod:`arma.evaluation.judge`)."""
+injected into the ego at the current frame (``eval.protocol=paper``: for ``eval.inject_frames`` frames, then the
+model's own meta-actions; ``hold``: over the whole horizon), N futures are sampled with the other agents on the
+foundation, and each sampled ego future is judged by the labeler (:mod:`arma.evaluation.judge`).
+
+Control measurements on the same scenes and seeds: with ``eval.no_injection`` the same model also samples every
+scene with no injection (its own meta-actions), which gives the injection gain; with ``eval.counterfactuals`` the
+list's counterfactual targets (maneuvers the log does not do, where the map allows them) are injected too, each an
+item of part ``counterfactual/<class>``. A model without a meta-action input (a foundation, the replays) is its own
+no-injection row: its samples do not depend on the target."""
 
 from __future__ import annotations
 
@@ -12,40 +19,80 @@ import numpy as np
 import torch
 
 from arma.evaluation.config import EvalConfig
+from arma.evaluation.decision_list import read_list
 from arma.evaluation.generate import ego_verdicts
 from arma.evaluation.judge import Judgement
 from arma.evaluation.rollouts import forced_frames, states_of
 from arma.evaluation.scenes import EvalBatch, EvalItem
-from arma.evaluation.task import EvalTask, benchmark_items
+from arma.evaluation.task import EvalTask, TaskContext, benchmark_items
 from arma.labels.meta_action import META_ACTION_NAMES
-from arma.metrics.decision import DecisionFollowing
+from arma.metrics.decision import CAUSES, DecisionFollowing, performs
 from arma.rollout import RolloutResult
 from arma.viz.viewer import RolloutSet, write_viewer
 
 VIEWER_DIR = "viewers"  # eval.viewer_scenes: <run>/viewers/<scenario id>.html
 
 
+COUNTERFACTUAL = "counterfactual"  # item part prefix: counterfactual/<class>
+
+
+def counterfactual_items(cache: Path, ecfg: EvalConfig, logged: Sequence[EvalItem]) -> list[EvalItem]:
+    """The counterfactual targets of the listed scenes among ``logged``, one item each."""
+    chosen = {item.scenario_id: item for item in logged}
+    return [EvalItem(chosen[c.scenario_id].sample_path, c.scenario_id, cf.target,
+                     f"{COUNTERFACTUAL}/{META_ACTION_NAMES[cf.target]}")
+            for c in read_list(Path(str(ecfg.list))) if c.scenario_id in chosen for cf in c.counterfactuals]
+
+
 class DecisionTask(EvalTask):
+    def __init__(self, ctx: TaskContext, items: Sequence[EvalItem]) -> None:
+        super().__init__(ctx, items)
+        self._free: dict[tuple[str, ...], list[np.ndarray]] = {}  # batch's scenario ids -> per scene labels [R, S]
+
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
-        return benchmark_items(cache, ecfg)
+        logged = benchmark_items(cache, ecfg)
+        return logged + (counterfactual_items(cache, ecfg, logged) if ecfg.counterfactuals else [])
 
     def metric(self) -> DecisionFollowing:
         return DecisionFollowing()
 
+    def takes_injection(self) -> bool:
+        """Whether the model's samples depend on an injected target (a meta-action input)."""
+        nets = self.ctx.nets
+        return nets is not None and forced_frames(nets, self.ctx.cfg.inject_frames, self.ctx.cfg.num_steps) > 0
+
+    def free_labels(self, batch: EvalBatch, device: torch.device) -> list[np.ndarray] | None:
+        """Per scene of the batch, the labeler's classes [R, S] of its samples with no injection (None when not
+        measured). The same scenes draw the same seeds, so the samples are those of the injected run but for the
+        injection; they are kept per batch of scenes and shared by its counterfactual items."""
+        if not (self.ctx.cfg.no_injection and self.takes_injection()):
+            return None
+        key = tuple(item.scenario_id for item in batch.items)
+        if key not in self._free:
+            free = self.futures(batch, "sampled", None, device)
+            self._free[key] = [self.judge(free, batch, b).labels for b in range(len(batch.items))]
+        return self._free[key]
+
     def evaluate(self, batch: EvalBatch, device: torch.device) -> list[dict[str, Any]]:
         result = self.futures(batch, "sampled", [item.target for item in batch.items], device)
+        free = self.free_labels(batch, device)
         records = []
         for b, item in enumerate(batch.items):
             verdict = self.judge(result, batch, b)
-            if item.scenario_id in self.ctx.cfg.viewer_scenes:
+            free_performed = int(verdict.performed.sum())  # no control input: its own no-injection row
+            if free is not None:
+                free_performed = int(performs(free[b], item.target).sum())
+            elif self.takes_injection():
+                free_performed = -1  # not measured (eval.no_injection=false)
+            if item.scenario_id in self.ctx.cfg.viewer_scenes and not item.part:
                 self.write_viewer(result, batch, b, verdict)
             records.append({
-                "scenario_id": item.scenario_id, "target": META_ACTION_NAMES[item.target],
+                "scenario_id": item.scenario_id, "target": META_ACTION_NAMES[item.target], "part": item.part,
                 "samples": int(verdict.performed.shape[0]), "performed": int(verdict.performed.sum()),
                 "reasonable": int(verdict.reasonable.sum()), "collision": int(verdict.collision.sum()),
                 "offroad": int(verdict.offroad.sum()), "other_maneuver": int(verdict.other_maneuver.sum()),
-                "infeasible": int((~verdict.feasible).sum()),
+                "infeasible": int((~verdict.feasible).sum()), "free_performed": free_performed,
                 "ego_labels": verdict.labels.tolist(),  # [R, S] the labeler's classes of each sampled future
                 "ego_meta_actions": result.meta_actions[b, :, 0].tolist(),  # [R, S] c_t in force, -1 = none
             })
@@ -58,7 +105,8 @@ class DecisionTask(EvalTask):
         states = states_of(result, b)[:, :n]                       # [R, n, T, 4]
         current = states.shape[2] - 1 - steps
         injected = np.zeros((n, steps), bool)
-        injected[0, :forced_frames(self.ctx.nets, self.ctx.cfg.inject_frames, steps)] = True  # the ego: first agent
+        forced = forced_frames(self.ctx.nets, self.sampling("sampled").inject_frames, steps)
+        injected[0, :forced] = True  # the ego: first agent
         sampled = RolloutSet.from_steps(
             f"{META_ACTION_NAMES[item.target]} injected", states, result.valid[b, :, :n].cpu().numpy(),
             result.meta_actions[b, :, :n].cpu().numpy(), injected, current,
@@ -72,5 +120,8 @@ class DecisionTask(EvalTask):
             return
         code = {name: i for i, name in enumerate(META_ACTION_NAMES)}
         column = lambda key: torch.tensor([r[key] for r in records])  # noqa: E731
+        causes = torch.stack([column(cause) for cause in CAUSES], dim=1)  # [S, 4]
+        free = torch.tensor([r.get("free_performed", -1) for r in records])
+        counterfactual = torch.tensor([str(r.get("part", "")).startswith(COUNTERFACTUAL) for r in records])
         metric.update(torch.tensor([code[r["target"]] for r in records]), column("performed"),
-                      column("reasonable"), column("samples"))
+                      column("reasonable"), column("samples"), causes, free, counterfactual)

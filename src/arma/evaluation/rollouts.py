@@ -1,10 +1,13 @@
 """Rollouts of evaluation batches: one policy per checkpoint, per-batch plans (an injected target per scene or
 sampled meta-actions), and seeds that depend only on the run seed and the scenes (so every model kind and every
-process split sees the same draws for the same scenes). ``ckpt=log`` replays the logged futures instead: the
-benchmarks' ceiling (every sample is the log)."""
+process split sees the same draws for the same scenes). Three checkpoints need no network: ``ckpt=log`` replays
+the logged futures (the benchmarks' ceiling: every sample is the log), ``ckpt=momentum`` and
+``ckpt=constant_velocity`` extrapolate the ego from the current frame (constant speed at the yaw rate of the last
+two frames, or straight on) with every other agent from the log: the control rows, which no injection can move."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,6 +16,7 @@ import numpy as np
 import torch
 
 from arma.evaluation.generate import FOUNDATION, check_frames
+from arma.kinematics.extrapolate import constant_turn_rate, momentum_yaw_rate
 from arma.models.checkpoint import TrainedNetworks
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn
 from arma.rollout.buffers import simulated_agents
@@ -21,6 +25,9 @@ from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch
 
 LOG_REPLAY = "log"
+MOMENTUM = "momentum"
+CONSTANT_VELOCITY = "constant_velocity"
+REPLAYS = (LOG_REPLAY, MOMENTUM, CONSTANT_VELOCITY)  # ckpt= values that need no checkpoint
 
 
 @dataclass(frozen=True)
@@ -94,12 +101,42 @@ def log_replay(batch: TrainBatch, num_rollouts: int, num_steps: int) -> RolloutR
                          meta_actions=repeat(future), logits=None)
 
 
+def extrapolated(batch: TrainBatch, num_rollouts: int, num_steps: int, dt: float, turning: bool) -> RolloutResult:
+    """The log replay with each scene's ego extrapolated from the current frame: constant speed, at the yaw rate
+    of the last two frames (``turning``) or straight on. An ego without a valid previous frame goes straight."""
+    replay = log_replay(batch, num_rollouts, num_steps)
+    now, rows = batch.current_index, torch.arange(batch.ego_index.shape[0])
+    ego = replay.states[rows, 0, batch.ego_index]  # [B, T, 4]
+    yaw = momentum_yaw_rate(ego[:, now - 1], ego[:, now], dt)  # [B]
+    if not turning:
+        yaw = torch.zeros_like(yaw)
+    yaw = torch.where(batch.log_valid[rows, batch.ego_index, now - 1], yaw, 0.0)
+    future = constant_turn_rate(ego[:, now], yaw, num_steps, dt)  # [B, S, 4]
+    states = replay.states.clone()
+    states[rows, :, batch.ego_index, now + 1:] = future[:, None].to(states)
+    valid = replay.valid.clone()
+    valid[rows, :, batch.ego_index, now + 1:] = True
+    meta = replay.meta_actions.clone()
+    meta[rows, :, batch.ego_index] = -1  # the extrapolation follows no meta-action
+    return dataclasses.replace(replay, states=states, valid=valid, meta_actions=meta)
+
+
+def replay_futures(kind: str, batch: TrainBatch, num_rollouts: int, num_steps: int, dt: float) -> RolloutResult:
+    """The futures of a ``ckpt=`` that needs no network (:data:`REPLAYS`)."""
+    if kind == LOG_REPLAY:
+        return log_replay(batch, num_rollouts, num_steps)
+    if kind not in REPLAYS:
+        raise ValueError(f"ckpt={kind!r}: not one of {list(REPLAYS)}")
+    return extrapolated(batch, num_rollouts, num_steps, dt, turning=kind == MOMENTUM)
+
+
 def sample_futures(nets: TrainedNetworks | None, step_fn: StepFn | None, batch: TrainBatch, how: Sampling,
-                   targets: Sequence[int] | None, device: torch.device) -> RolloutResult:
-    """Rollouts of a batch under ``how`` (targets: each scene's class injected into its ego, or None); the log
-    replayed when ``nets`` is None."""
+                   targets: Sequence[int] | None, device: torch.device, replay: str = LOG_REPLAY,
+                   dt: float = 0.1) -> RolloutResult:
+    """Rollouts of a batch under ``how`` (targets: each scene's class injected into its ego, or None); the
+    ``replay`` futures (:func:`replay_futures`, ``dt`` s per frame) when ``nets`` is None."""
     if nets is None:
-        return log_replay(batch, how.num_rollouts, how.num_steps)
+        return replay_futures(replay, batch, how.num_rollouts, how.num_steps, dt)
     assert step_fn is not None
     policy = make_policy(nets, step_fn, how.num_rollouts, how.num_steps, batch.current_index, how.sampling)
     plan = batch_plan(batch, nets, policy, how.ego, how.others, targets, how.inject_frames, how.num_steps)

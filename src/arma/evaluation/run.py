@@ -21,7 +21,7 @@ from arma.evaluation.judge import Bounds
 from arma.evaluation.module import EvalModule
 from arma.evaluation.realism import RealismTask
 from arma.evaluation.results import check_identity, read_done
-from arma.evaluation.rollouts import LOG_REPLAY
+from arma.evaluation.rollouts import LOG_REPLAY, REPLAYS
 from arma.evaluation.task import EvalTask, TaskContext
 from arma.kinematics import tokens_config
 from arma.models.checkpoint import load_trained
@@ -37,9 +37,13 @@ TASKS: dict[str, type[EvalTask]] = {"decision": DecisionTask, "intent": IntentTa
 def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
     if cfg.ckpt is None:
         raise ValueError(f"ckpt: eval={ecfg.name} needs a checkpoint (ckpt=<run>/checkpoints/last.ckpt, or ckpt=log "
-                         "to score the logged futures)")
-    nets = None
-    if str(cfg.ckpt) != LOG_REPLAY:
+                         "to score the logged futures, ckpt=momentum / constant_velocity for the ego's momentum)")
+    nets, replay = None, str(cfg.ckpt)
+    if replay in REPLAYS and replay != LOG_REPLAY and (ecfg.protocol != "paper" or ecfg.inject_frames != 1):
+        key = "eval.protocol" if ecfg.protocol != "paper" else "eval.inject_frames"
+        raise ValueError(f"{key}={getattr(ecfg, key[5:])!r}: ckpt={replay} has no control input, so it has no "
+                         "injection schedule (its rows are the same under every protocol; drop the key)")
+    if replay not in REPLAYS:
         warn_other_data(cfg, Path(str(cfg.ckpt)))
         nets = load_trained(Path(str(cfg.ckpt)))
     tokens = tokens_config(cfg.tokens)
@@ -48,7 +52,7 @@ def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
                        bounds=Bounds(max_acc=float(max(abs(v) for v in tokens.vocab.acc_range)),
                                      max_yaw_rate=float(max(abs(v) for v in tokens.vocab.yaw_range)),
                                      dt=float(tokens.dt)),
-                       out=out)
+                       out=out, replay=replay if nets is None else LOG_REPLAY)
 
 
 def run_identity(cfg: DictConfig, ctx: TaskContext) -> dict[str, Any]:
@@ -56,9 +60,9 @@ def run_identity(cfg: DictConfig, ctx: TaskContext) -> dict[str, Any]:
     ``eval.viewer_scenes``, which only adds pages)."""
     values = {f"eval.{k}": v for k, v in dataclasses.asdict(ctx.cfg).items()
               if k not in ("limit_scenes", "viewer_scenes")}
-    log = ctx.nets is None
-    return {"ckpt": LOG_REPLAY if log else str(Path(str(cfg.ckpt)).resolve()),
-            "stage": LOG_REPLAY if log else ctx.nets.stage, "data": str(cfg.data.name),
+    replayed = ctx.nets is None
+    return {"ckpt": ctx.replay if replayed else str(Path(str(cfg.ckpt)).resolve()),
+            "stage": ctx.replay if replayed else ctx.nets.stage, "data": str(cfg.data.name),
             "seed": int(cfg.seed), **values}
 
 
@@ -76,7 +80,7 @@ def mine_list(cfg: DictConfig, ecfg: EvalConfig) -> dict[str, Any]:
     """``eval=decision_list``: mine the split's scenes and write the list file."""
     split_dir = Path(cfg.paths.data_dir) / cfg.data.name / ecfg.split
     doc = build_list(split_dir, OmegaConf.to_container(cfg.labels, resolve=True), ecfg.max_per_class,
-                     str(cfg.data.name))
+                     str(cfg.data.name), ecfg.onset, ecfg.counterfactual)
     path = write_list(doc, Path(str(ecfg.list)))
     log.info("benchmark list %s: %s (available %s)", path, doc["counts"], doc["available"])
     return doc

@@ -14,7 +14,7 @@ from torchmetrics import Metric
 from arma.evaluation.config import EvalConfig
 from arma.evaluation.decision_list import read_list
 from arma.evaluation.judge import Bounds, Judgement, judge_scene
-from arma.evaluation.rollouts import Sampling, sample_futures, states_of
+from arma.evaluation.rollouts import LOG_REPLAY, Sampling, sample_futures, states_of
 from arma.evaluation.scenes import EvalBatch, EvalItem, listed_items, split_items
 from arma.models.checkpoint import TrainedNetworks
 from arma.rollout import RolloutResult, StepFn
@@ -25,12 +25,13 @@ class TaskContext:
     """What every task reads besides its batch."""
 
     cfg: EvalConfig
-    nets: TrainedNetworks | None  # None: ckpt=log (the logged futures replayed)
+    nets: TrainedNetworks | None  # None: a replay (ckpt=log / momentum / constant_velocity)
     step_fn: StepFn | None
     label_cfg: Mapping[str, Any]
     seed: int
     bounds: Bounds  # the token grid's kinematic range, for the judge
     out: Path  # the run directory
+    replay: str = LOG_REPLAY  # what replaces the rollouts when nets is None (rollouts.REPLAYS)
 
 
 class EvalTask:
@@ -41,13 +42,14 @@ class EvalTask:
 
     def sampling(self, ego: str) -> Sampling:
         cfg = self.ctx.cfg
-        return Sampling(cfg.num_rollouts, cfg.num_steps, ego, cfg.others, cfg.inject_frames, cfg.sampling,
-                        self.ctx.seed)
+        inject = cfg.num_steps if cfg.protocol == "hold" else cfg.inject_frames
+        return Sampling(cfg.num_rollouts, cfg.num_steps, ego, cfg.others, inject, cfg.sampling, self.ctx.seed)
 
     def futures(self, batch: EvalBatch, ego: str, targets: Sequence[int] | None,
                 device: torch.device) -> RolloutResult:
         """The batch's sampled futures (or the replayed log)."""
-        return sample_futures(self.ctx.nets, self.ctx.step_fn, batch.batch, self.sampling(ego), targets, device)
+        return sample_futures(self.ctx.nets, self.ctx.step_fn, batch.batch, self.sampling(ego), targets, device,
+                              self.ctx.replay, self.ctx.bounds.dt)
 
     def judge(self, result: RolloutResult, batch: EvalBatch, b: int) -> Judgement:
         """The labeler's verdict on the ego's samples of scene ``b`` against its item's target."""

@@ -24,8 +24,10 @@ class Interval:
 
 
 def scene_columns(records: Sequence[Mapping[str, Any]], target: str | None = None) -> dict[str, np.ndarray]:
-    """``recalled`` and ``precision`` [S] per scene, keyed in scene order; ``target`` keeps one class."""
-    rows = sorted((r for r in records if target is None or r["target"] == target), key=lambda r: r["key"])
+    """``recalled`` and ``precision`` [S] per scene of the logged targets (not the counterfactual injections),
+    keyed in scene order; ``target`` keeps one class."""
+    rows = sorted((r for r in records if not r.get("part") and (target is None or r["target"] == target)),
+                  key=lambda r: r["key"])
     samples = np.array([r["samples"] for r in rows], dtype=np.float64)
     return {"key": np.array([r["key"] for r in rows]),
             "recalled": np.array([r["performed"] == r["samples"] for r in rows], dtype=np.float64),

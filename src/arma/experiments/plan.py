@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 EVAL_TASKS = ("decision", "realism", "intent")
+REPLAYS = ("log", "momentum", "constant_velocity")  # evaluate.py's ckpt= values that need no checkpoint
 
 
 @dataclass(frozen=True)
@@ -16,6 +17,7 @@ class Variant:
     name: str
     train: tuple[str, ...]
     needs: str | None = None          # a variant whose last checkpoint becomes foundation_ckpt
+    replay: str | None = None         # no training: evaluated as ckpt=<replay> (log, momentum, constant_velocity)
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,7 @@ class Profile:
 
     def variants(self, variants: Mapping[str, Variant]) -> dict[str, Variant]:
         """The variants with this profile's ``needs`` in place of theirs."""
-        return {n: Variant(n, v.train, self.needs.get(n, v.needs)) for n, v in variants.items()}
+        return {n: Variant(n, v.train, self.needs.get(n, v.needs), v.replay) for n, v in variants.items()}
 
 
 def _strings(value: Any, key: str) -> tuple[str, ...]:
@@ -61,13 +63,15 @@ def variants_from(raw: Mapping[str, Any]) -> dict[str, Variant]:
     out = {}
     for name, spec in _mapping(raw, "variants").items():
         spec = _mapping(spec, f"variants.{name}")
-        unknown = set(spec) - {"train", "needs"}
+        unknown = set(spec) - {"train", "needs", "replay"}
         if unknown:
-            raise ValueError(f"variants.{name}.{sorted(unknown)[0]}: unknown key (known: train, needs)")
-        needs = spec.get("needs")
+            raise ValueError(f"variants.{name}.{sorted(unknown)[0]}: unknown key (known: train, needs, replay)")
+        needs, replay = spec.get("needs"), spec.get("replay")
         if needs is not None and not isinstance(needs, str):
             raise ValueError(f"variants.{name}.needs: expected a variant name, got {needs!r}")
-        out[name] = Variant(name, _strings(spec.get("train"), f"variants.{name}.train"), needs)
+        if replay is not None and (replay not in REPLAYS or spec.get("train") or needs):
+            raise ValueError(f"variants.{name}.replay={replay!r}: one of {list(REPLAYS)}, with no train or needs")
+        out[name] = Variant(name, _strings(spec.get("train"), f"variants.{name}.train"), needs, replay)
     for v in out.values():
         if v.needs is not None and v.needs not in out:
             raise ValueError(f"variants.{v.name}.needs={v.needs!r}: no such variant (known: {sorted(out)})")

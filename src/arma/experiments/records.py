@@ -73,13 +73,19 @@ def _train_side(ckpt: str) -> tuple[bool | None, dict[str, Any]]:
     return hist, metrics
 
 
+def _replayed(identity: dict[str, Any]) -> bool:
+    """Whether an evaluation scored a replay (``ckpt=log`` / ``momentum`` / ``constant_velocity``): its stage is
+    the replay's name, and it has no training run."""
+    return identity.get("ckpt") == identity.get("stage")
+
+
 def read_run_dir(path: Path) -> EvalRun | None:
     """An evaluate.py run directory; None while it has no metrics.json (unfinished)."""
     identity = json.loads((path / IDENTITY_FILE).read_text())
     if not (path / "metrics.json").is_file():
         return None
     metrics = json.loads((path / "metrics.json").read_text())
-    hist, train_metrics = _train_side(str(identity["ckpt"])) if identity.get("ckpt") != "log" else (None, {})
+    hist, train_metrics = _train_side(str(identity["ckpt"])) if not _replayed(identity) else (None, {})
     scenes, _ = read_done(path)
     return EvalRun(path, str(identity["eval.name"]), str(identity["stage"]), hist, int(identity["seed"]),
                    str(identity["data"]), metrics, scenes, train_metrics, "metrics.json",
@@ -96,7 +102,7 @@ def read_wandb_run(path: Path) -> EvalRun | None:
     if not identity:
         return None
     metrics = {k.removeprefix("eval/"): v for k, v in run.summary.items() if k.startswith("eval/")}
-    hist, train_metrics = _train_side(str(identity["ckpt"])) if identity.get("ckpt") != "log" else (None, {})
+    hist, train_metrics = _train_side(str(identity["ckpt"])) if not _replayed(identity) else (None, {})
     return EvalRun(path, str(identity["eval.name"]), str(identity["stage"]), hist, int(identity["seed"]),
                    str(identity["data"]), metrics, [], train_metrics, "wandb", path.stat().st_mtime)
 

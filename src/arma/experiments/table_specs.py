@@ -88,4 +88,17 @@ TABLE4 = PerClassTable(
     {"keep_lane": (0.794, 0.789), "left_lane_change": (0.489, 0.441), "right_lane_change": (0.781, 0.656),
      "turn_left": (0.809, 0.791), "turn_right": (0.652, 0.683)})
 
-TABLES: tuple[Table | PerClassTable, ...] = (TABLE1, TABLE2, TABLE3, TABLE4)
+CONTROL = Table(
+    "control", "Control rows of decision following: does the model do what it is told, or what its momentum does?",
+    "decision", ("Model",),
+    (Column("sample_follow_rate", "Follow (injected)"), Column("free_follow_rate", "Follow (no injection)"),
+     Column("injection_gain", "Injection gain"), Column("counterfactual/sample_follow_rate", "Counterfactual follow"),
+     Column("counterfactual/injection_gain", "Counterfactual gain"), *DECISION,
+     Column("collision_rate", "Collision"), Column("offroad_rate", "Off-road")),
+    (Row(("Logged futures",), ModelKind("log")), Row(("Constant velocity",), ModelKind("constant_velocity")),
+     Row(("Constant speed + yaw rate",), ModelKind("momentum")), Row(("Foundation (no input)",),
+                                                                      ModelKind("foundation")),
+     Row(("AR + AR staged (HistMA)",), ModelKind("meta", True)), Row(("AR + AR joint (HistMA)",), AR_AR),
+     Row(("AR + LI",), ModelKind("long_interval")), Row(("Reg + LI",), ModelKind("regression"))))
+
+TABLES: tuple[Table | PerClassTable, ...] = (TABLE1, TABLE2, TABLE3, TABLE4, CONTROL)

@@ -72,12 +72,21 @@ def class_names(classes: tuple[int, ...] = tuple(int(c) for c in DECISION_CLASSE
     return [META_ACTION_NAMES[c] for c in classes]
 
 
-class DecisionFollowing(Metric):
-    """Recall / precision / mAP of decision following, overall and per target class, with scene counts.
+CAUSES = ("collision", "offroad", "other_maneuver", "infeasible")  # why a sample is not reasonable (may overlap)
+PARTS = ("", "counterfactual/")  # the logged targets, and the counterfactual ones (the log does another maneuver)
 
-    ``update(target [S], performed [S], reasonable [S], samples [S])``: per scene the target class, how many of
-    its samples perform the target, how many perform it and are reasonable, and how many samples there are.
-    States are sums, reduced by summation across processes.
+
+class DecisionFollowing(Metric):
+    """Recall / precision / mAP of decision following, overall and per target class, with scene counts; the
+    per-sample follow rate, the rate of each cause of unreasonable samples, and the injection gain (follow rate with
+    the target injected minus the same model's follow rate without an injection); separately for the logged targets
+    and the counterfactual ones.
+
+    ``update(target [S], performed [S], reasonable [S], samples [S], ...)``: per scene the target class, how many of
+    its samples perform the target, how many perform it and are reasonable, and how many samples there are;
+    optionally ``causes`` [S, 4] (samples with each of :data:`CAUSES`), ``free_performed`` [S] (samples that perform
+    the target with no injection, -1 where not measured) and ``counterfactual`` [S] bool. States are sums, reduced
+    by summation across processes.
     """
 
     full_state_update = False
@@ -85,9 +94,10 @@ class DecisionFollowing(Metric):
     def __init__(self, classes: tuple[int, ...] = tuple(int(c) for c in DECISION_CLASSES), **kwargs: object) -> None:
         super().__init__(**kwargs)
         self.classes = tuple(int(c) for c in classes)
-        c = len(self.classes)
-        for name in ("scenes", "recalled", "precision_sum", "samples", "performed"):
-            self.add_state(name, default=torch.zeros(c, dtype=torch.float64), dist_reduce_fx="sum")
+        shape = (len(PARTS), len(self.classes))
+        for name in ("scenes", "recalled", "precision_sum", "samples", "performed", "free_samples", "free_performed"):
+            self.add_state(name, default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("causes", default=torch.zeros((*shape, len(CAUSES)), dtype=torch.float64), dist_reduce_fx="sum")
 
     def _column(self, target: Tensor) -> Tensor:
         lookup = torch.full((max(self.classes) + 2,), -1, dtype=torch.long, device=target.device)
@@ -99,35 +109,64 @@ class DecisionFollowing(Metric):
                              f"{list(self.classes)}")
         return column
 
-    def update(self, target: Tensor, performed: Tensor, reasonable: Tensor, samples: Tensor) -> None:
+    def update(self, target: Tensor, performed: Tensor, reasonable: Tensor, samples: Tensor,
+               causes: Tensor | None = None, free_performed: Tensor | None = None,
+               counterfactual: Tensor | None = None) -> None:
         target, samples = target.long(), samples.double()
         performed, reasonable = performed.double(), reasonable.double()
         if (samples <= 0).any() or (performed > samples).any() or (reasonable > performed).any():
             raise ValueError("decision update: need 0 <= reasonable <= performed <= samples and samples > 0")
-        column = self._column(target)
-        self.scenes.index_add_(0, column, torch.ones_like(samples))
-        self.recalled.index_add_(0, column, (performed == samples).double())
-        self.precision_sum.index_add_(0, column, reasonable / samples)
-        self.samples.index_add_(0, column, samples)
-        self.performed.index_add_(0, column, performed)
+        free = torch.full_like(samples, -1.0) if free_performed is None else free_performed.double()
+        if (free > samples).any():
+            raise ValueError("decision update: need free_performed <= samples")
+        part = torch.zeros_like(target) if counterfactual is None else counterfactual.long()
+        cell = part * len(self.classes) + self._column(target)  # [S] into the flattened [parts, classes]
+
+        def add(state: Tensor, values: Tensor) -> None:
+            state.view(-1, *state.shape[2:]).index_add_(0, cell, values)
+
+        add(self.scenes, torch.ones_like(samples))
+        add(self.recalled, (performed == samples).double())
+        add(self.precision_sum, reasonable / samples)
+        add(self.samples, samples)
+        add(self.performed, performed)
+        measured = free >= 0
+        add(self.free_samples, torch.where(measured, samples, 0.0))
+        add(self.free_performed, free.clamp_min(0.0))
+        if causes is not None:
+            add(self.causes, causes.double())
 
     def compute(self) -> dict[str, Tensor]:
-        """``recall``, ``precision``, ``map``, ``scenes``, ``sample_follow_rate`` overall and ``<name>/<class>``."""
+        """``recall``, ``precision``, ``map``, ``scenes``, ``sample_follow_rate``, ``<cause>_rate``, and where
+        measured ``free_follow_rate`` and ``injection_gain``, overall and ``<name>/<class>``; the same for the
+        counterfactual targets under ``counterfactual/``."""
         out: dict[str, Tensor] = {}
 
-        def put(prefix: str, scenes: Tensor, recalled: Tensor, precision: Tensor, samples: Tensor,
-                performed: Tensor) -> None:
-            n = scenes.clamp_min(1)
-            recall, prec = recalled / n, precision / n
-            out[f"recall{prefix}"], out[f"precision{prefix}"] = recall, prec
-            out[f"map{prefix}"] = (recall + prec) / 2
-            out[f"scenes{prefix}"] = scenes
-            out[f"sample_follow_rate{prefix}"] = performed / samples.clamp_min(1)
+        def put(key: str, part: int, cols: slice | int) -> None:
+            total = lambda state: state[part, cols].sum(0) if isinstance(cols, slice) else state[part, cols]  # noqa: E731
+            scenes = total(self.scenes)
+            if scenes.item() == 0 and (part or key):
+                return
+            prefix, suffix = PARTS[part], key
+            recall, prec = total(self.recalled) / scenes.clamp_min(1), total(self.precision_sum) / scenes.clamp_min(1)
+            samples = total(self.samples)
+            out[f"{prefix}recall{suffix}"], out[f"{prefix}precision{suffix}"] = recall, prec
+            out[f"{prefix}map{suffix}"] = (recall + prec) / 2
+            out[f"{prefix}scenes{suffix}"] = scenes
+            samples = samples.clamp_min(1)
+            follow = total(self.performed) / samples
+            out[f"{prefix}sample_follow_rate{suffix}"] = follow
+            causes = total(self.causes)
+            for i, cause in enumerate(CAUSES):
+                out[f"{prefix}{cause}_rate{suffix}"] = causes[i] / samples
+            free_samples = total(self.free_samples)
+            if free_samples.item() > 0:
+                free = total(self.free_performed) / free_samples
+                out[f"{prefix}free_follow_rate{suffix}"] = free
+                out[f"{prefix}injection_gain{suffix}"] = follow - free
 
-        put("", self.scenes.sum(), self.recalled.sum(), self.precision_sum.sum(), self.samples.sum(),
-            self.performed.sum())
-        for i, name in enumerate(class_names(self.classes)):
-            if self.scenes[i] > 0:
-                put(f"/{name}", self.scenes[i], self.recalled[i], self.precision_sum[i], self.samples[i],
-                    self.performed[i])
+        for part in range(len(PARTS)):
+            put("", part, slice(None))
+            for i, name in enumerate(class_names(self.classes)):
+                put(f"/{name}", part, i)
         return out
