@@ -12,6 +12,7 @@ from helpers import random_injector
 from hydra import compose, initialize_config_dir
 from pytorch_optimizer import Adan
 
+from arma.labels.meta_action import MetaAction
 from arma.models.checkpoint import TrainedNetworks
 from arma.models.config import ModelConfig
 from arma.models.regression import RegressionModel
@@ -23,7 +24,7 @@ from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset
 from arma.training.run import build_datamodule
-from arma.training.stages.meta import LongIntervalStage, MetaStage
+from arma.training.stages.meta import LongIntervalStage, MetaStage, near_maneuver_onsets, replaced_meta_actions
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1, d_a=825,
@@ -218,3 +219,35 @@ def test_stage_values_fail_naming_the_key() -> None:
         MetaStage(model=TINY, optimizer=lambda params: Adan(params), scheduler_interval="batch")
     with pytest.raises(ValueError, match=r"model\.kind='regression'"):
         MetaStage(model={**TINY, "kind": "regression"}, optimizer=lambda params: Adan(params))
+
+
+def test_control_signal_of_the_teacher_forced_injection(batch: TrainBatch) -> None:
+    """Zero injection tables read nothing of C_t: every gain is 0; random tables do, and the keep-lane CE is then
+    the CE of the same batch with keep lane injected everywhere."""
+    torch.manual_seed(0)
+    blind = MetaStage(model=TINY, optimizer=lambda params: Adan(params)).eval()
+    with torch.no_grad():
+        extras = blind.eval_extras(batch, blind.compute(batch))
+    assert {"control/ce_true", "control/gain_keep_lane", "control/gain_shuffled"} <= set(extras)
+    assert all(abs(float(v)) < 1e-6 for k, (v, _) in extras.items() if "gain" in k)
+    stage = _stage()
+    with torch.no_grad():
+        out = stage.compute(batch)
+        extras = stage.eval_extras(batch, out)
+        keep = stage.compute(_with_meta(batch, replaced_meta_actions(batch.meta_action)["keep_lane"]))
+    assert float(extras["control/ce_true"][0]) == pytest.approx(float(out.losses["action_loss"]), rel=1e-5)
+    assert float(extras["control/ce_keep_lane"][0]) == pytest.approx(float(keep.losses["action_loss"]), rel=1e-5)
+    assert abs(float(extras["control/gain_keep_lane"][0])) > 1e-3
+    assert extras["control/ce_true"][1] == int((out.token_target >= 0).sum())
+
+
+def test_maneuver_onsets_and_replaced_meta_actions() -> None:
+    kl, llc, st = int(MetaAction.KEEP_LANE), int(MetaAction.LEFT_LANE_CHANGE), int(MetaAction.STATIONARY)
+    meta = torch.tensor([[[st] * 4 + [kl] * 4 + [llc] * 6 + [kl] * 6, [-1] * 3 + [kl] * 17]])  # [1, 2, 20]
+    near = near_maneuver_onsets(meta, 2)
+    assert near[0, 0].nonzero().flatten().tolist() == [6, 7, 8, 9, 10]  # the lane change starts at frame 8
+    assert not near[0, 1].any()  # stationary -> keep lane is no maneuver
+    replaced = replaced_meta_actions(meta)
+    assert replaced["keep_lane"][0, 0].tolist() == [kl] * 20 and replaced["keep_lane"][0, 1, :3].tolist() == [-1] * 3
+    assert replaced["shuffled"][0, 0].tolist() == [kl] * 3 + [kl] * 17  # the other agent's, keep lane where none
+    assert replaced["shuffled"][0, 1].tolist() == [-1] * 3 + meta[0, 0, 3:].tolist()

@@ -41,6 +41,7 @@ class StepOutput:
     meta_logits: Tensor | None = None  # [..., d_c]
     meta_target: Tensor | None = None  # [...] long, -1 ignore
     extra: dict[str, Tensor] = field(default_factory=dict)  # further per-batch means to log (e.g. minADE)
+    env: Tensor | None = None  # [B, N, T, D] T_env of the batch, where the stage decodes from one
 
 
 def meta_class_names(d_c: int) -> list[str]:

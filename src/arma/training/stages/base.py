@@ -111,7 +111,13 @@ class StageBase(L.LightningModule):
         metrics.update(out)
         for name, metric in metrics.scalar_metrics().items():
             self.log(f"{split}/{name}", metric, on_step=False, on_epoch=True)
+        for name, (value, count) in self.eval_extras(batch, out).items():
+            self.log(f"{split}/{name}", value, batch_size=count, sync_dist=True, on_step=False, on_epoch=True)
         return out.losses["loss"]
+
+    def eval_extras(self, batch: TrainBatch, out: StepOutput) -> dict[str, tuple[Tensor, int]]:
+        """Further validation / test means of a stage, as (value, weight) by log name (none here)."""
+        return {}
 
     def _log_losses(self, out: StepOutput, split: str) -> None:
         """Loss terms (weighted by supervised agent-frames), batch accuracies on train, agent-frame counts."""

@@ -3,6 +3,13 @@
 The network is the foundation plus a meta-action predictor and injector; the loss is CE(Ĉ, C) + λ·CE(Â, A).
 Teacher forcing: the predictor at frame t reads C_<t (the shift inside the predictor), the injector feeds C_t
 into the action at t.
+
+The frame-level stages also log, at every validation, the *teacher-forced control signal*: the val token CE with
+the true meta-actions injected against the same batch with every agent's meta-actions replaced by keep lane
+(``control/ce_keep_lane``) and by another agent's (``control/ce_shuffled``: each agent gets the meta-actions of the
+next agent of its scene), overall and on the frames within ±``CONTROL_WINDOW`` frames of a maneuver's start
+(``control/onset/...``). ``control/gain_*`` = replaced CE − true CE: how much the model reads C_t; it must grow as
+a controllable model trains.
 """
 
 from __future__ import annotations
@@ -11,8 +18,11 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
+from arma.labels.meta_action import MetaAction
+from arma.metrics.decision import MANEUVERS
 from arma.models.config import ModelConfigError
 from arma.models.foundation import FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
@@ -21,15 +31,41 @@ from arma.training.metrics import StepOutput, masked_cross_entropy
 from arma.training.stages.base import StageBase
 from arma.training.stages.foundation import token_target
 
+CONTROL_WINDOW = 10  # frames (±1 s) around a maneuver's start for the onset part of the control signal
+
 
 def frame_meta_target(batch: TrainBatch) -> Tensor:
     """[B, N, T] frame-level meta-actions of real agents (-1 ignore)."""
     return torch.where(batch.inputs.agent_mask[..., None], batch.meta_action, -1)
 
 
+def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
+    """bool [B, N, T]: frames within ±``window`` of a frame where a lane change, turn or U-turn starts (its class
+    differs from the previous frame's). meta [B, N, T] long (-1 ignore)."""
+    codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device)
+    maneuver = torch.isin(meta, codes)
+    start = maneuver & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])
+    b, n, t = meta.shape
+    near = F.max_pool1d(start.reshape(b * n, 1, t).float(), 2 * window + 1, stride=1, padding=window)
+    return near.reshape(b, n, t) > 0
+
+
+def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
+    """The counterfactual meta-actions of the control signal: every labelled frame keep lane, and each agent's
+    sequence taken from the next agent of its scene (agents rolled by one; keep lane where that one has none).
+    meta [B, N, T] -> name -> [B, N, T]."""
+    keep_lane = torch.full_like(meta, int(MetaAction.KEEP_LANE))
+    rolled = meta.roll(1, dims=1)
+    keep = torch.where(meta >= 0, keep_lane, meta)
+    shuffled = torch.where(meta >= 0, torch.where(rolled >= 0, rolled, keep_lane), meta)
+    return {"keep_lane": keep, "shuffled": shuffled}
+
+
 class MetaStage(StageBase):
     """Foundation + predictor + injector. Staged (`stage=meta`): init from a foundation, foundation frozen.
     Joint (`stage=joint`): the same network, all of it trained from scratch."""
+
+    control_signal = True  # frame-level injection: log the teacher-forced control signal at validation
 
     def __init__(self, model: Mapping[str, Any], optimizer: Callable[..., torch.optim.Optimizer],
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
@@ -77,12 +113,33 @@ class MetaStage(StageBase):
         loss = meta_loss + self.action_loss_weight * action_loss
         return StepOutput(losses={"loss": loss, "action_loss": action_loss, "meta_loss": meta_loss},
                           agent_frames=int(count), token_logits=token_logits, token_target=tokens,
-                          meta_logits=meta_logits, meta_target=meta_target)
+                          meta_logits=meta_logits, meta_target=meta_target, env=env)
+
+    def eval_extras(self, batch: TrainBatch, out: StepOutput) -> dict[str, tuple[Tensor, int]]:
+        """The teacher-forced control signal of the batch (module docstring), from its T_env."""
+        if not self.control_signal or out.env is None or out.token_logits is None:
+            return {}
+        keys, tokens = batch.inputs.agent_keys(), out.token_target
+        _, injected = self.meta_inputs(batch)
+        near = near_maneuver_onsets(injected, CONTROL_WINDOW)
+        parts = {"": tokens, "onset/": torch.where(near, tokens, -1)}
+        ce = {part: masked_cross_entropy(out.token_logits, target) for part, target in parts.items()}
+        extras = {f"control/{part}ce_true": (loss, int(count)) for part, (loss, count) in ce.items() if count}
+        for name, meta in replaced_meta_actions(injected).items():
+            logits = self.foundation.decode_history(out.env, self.injector(meta), keys)
+            for part, target in parts.items():
+                loss, count = masked_cross_entropy(logits, target)
+                if count:
+                    extras[f"control/{part}ce_{name}"] = (loss, int(count))
+                    extras[f"control/{part}gain_{name}"] = (loss - ce[part][0], int(count))
+        return extras
 
 
 class LongIntervalStage(MetaStage):
     """Eq. 4 baseline: one meta-action per agent for the whole future, predicted once at the current frame from
     the history alone and injected unchanged at every frame from the current one on."""
+
+    control_signal = False  # the injection is one label per interval, not frame-level meta-actions
 
     def __init__(self, model: Mapping[str, Any], *args: Any, **kwargs: Any) -> None:
         if dict(model).get("hist_ma", True):
