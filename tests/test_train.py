@@ -238,8 +238,9 @@ def test_overfit_preset_learns_one_batch(sumo_tiny_root: Path, tmp_path: Path) -
 
 
 def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path) -> None:
-    """SIGKILL after a mid-epoch step checkpoint; the resume skips the batches already trained on, restores
-    optimizer and RNG states, and ends bit for bit where an uninterrupted run ends."""
+    """SIGKILL after a mid-epoch step checkpoint at batch 2; the resume skips the batches (not samples) already
+    trained on, restores optimizer and RNG states, and ends bit for bit where an uninterrupted run ends."""
+    import math
     import signal
     import subprocess
     import sys
@@ -247,9 +248,15 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
 
     from helpers import ROOT, clean_env
 
-    args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_train_batches=8",
-            "trainer.limit_val_batches=1", "loader.limit_scenes.val=2", "trainer.max_epochs=2", "loader.batch_size=1",
-            "callbacks.step_checkpoint.every_n_train_steps=3"]
+    from arma.preprocess.cache import sample_files
+
+    batch, epochs, every = 2, 2, 2
+    args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_val_batches=1",
+            "loader.limit_scenes.val=2", f"trainer.max_epochs={epochs}", f"loader.batch_size={batch}",
+            f"callbacks.step_checkpoint.every_n_train_steps={every}"]
+    scenes = len(sample_files(sorted((sumo_tiny_root / "sumo_tiny" / "train").glob("cache-*"))[0]))
+    per_epoch = math.ceil(scenes / batch)
+    assert per_epoch > every  # the kill lands mid-epoch
     straight, killed = tmp_path / "straight", tmp_path / "killed"
     run_script("train.py", *args, f"hydra.run.dir={straight}")
     proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args, f"hydra.run.dir={killed}"], cwd=ROOT,
@@ -261,12 +268,12 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL, "training finished before it could be killed"
     state = torch.load(last, map_location="cpu", weights_only=False)
-    assert state["ArmaDataModule"] == {"epoch": 0, "batches": 3}  # killed mid-epoch, after step 3 of 8
+    assert state["ArmaDataModule"] == {"epoch": 0, "batches": every}  # killed mid-epoch, after step `every`
     resumed = run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
     assert "Restored all states from the checkpoint" in resumed.stdout
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
     assert all(torch.equal(a[k], b[k]) for k in a)
-    assert json.loads((killed / "metrics.json").read_text())["global_step"] == 16
+    assert json.loads((killed / "metrics.json").read_text())["global_step"] == epochs * per_epoch
 
 
 def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> None:
