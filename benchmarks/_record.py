@@ -9,38 +9,15 @@ from __future__ import annotations
 
 import datetime
 import json
-import os
-import platform
 import re
 import subprocess
 from pathlib import Path
 from typing import Any
 
+from arma.utils.machine import machine
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
-SPEED_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")  # in rising order: the last one present names the kind
-
-
-def _cpuinfo() -> tuple[str, set[str]]:
-    """The CPU model name and its flags, from /proc/cpuinfo (Linux); else the platform's processor name."""
-    path = Path("/proc/cpuinfo")
-    if not path.is_file():
-        return platform.processor() or platform.machine(), set()
-    text = path.read_text()
-    model = re.search(r"^model name\s*:\s*(.+)$", text, re.MULTILINE)
-    flags = re.search(r"^flags\s*:\s*(.+)$", text, re.MULTILINE)
-    return (model.group(1).strip() if model else platform.machine()), set(flags.group(1).split() if flags else ())
-
-
-def machine() -> dict[str, Any]:
-    """What a figure was measured on: CPU model, speed flags, logical cores, torch version, and its kind."""
-    import torch
-
-    model, flags = _cpuinfo()
-    present = [f for f in SPEED_FLAGS if f in flags]
-    cores = os.cpu_count() or 1
-    kind = f"{cores}cpu-{present[-1].replace('_', '') if present else platform.machine().lower()}"
-    return {"kind": kind, "cpu": model, "flags": present, "cores": cores, "torch": torch.__version__}
 
 
 def _commit() -> str:

@@ -44,9 +44,11 @@ class MetricsJson(Callback):
     def _write(self, trainer: L.Trainer, pl_module: L.LightningModule, section: str) -> None:
         self.sections[section] = _scalars(trainer.callback_metrics)
         ckpt = next((c for c in trainer.callbacks if isinstance(c, ModelCheckpoint) and c.monitor), None)
+        clock = next((c for c in trainer.callbacks if isinstance(c, ElapsedTime)), None)
         summary = {
             **self.sections, "global_step": trainer.global_step, "epoch": trainer.current_epoch,
             "world_size": trainer.world_size, "train_seconds": round(self.train_seconds, 3),
+            "fit_seconds_all_sessions": round(clock.total_seconds, 3) if clock else None,
             "best_checkpoint": ckpt.best_model_path if ckpt else None,
             "best_score": float(ckpt.best_model_score) if ckpt and ckpt.best_model_score is not None else None,
             "stage": pl_module.hparams.get("name"), "init_checkpoint": getattr(pl_module, "init_checkpoint", None),
@@ -65,17 +67,29 @@ class MetricsJson(Callback):
 
 
 class ElapsedTime(Callback):
-    """Logs ``time/elapsed_s`` (wall seconds since fit start) at every validation, for learning curves over time."""
+    """Logs ``time/elapsed_s`` (wall seconds of fitting, over every session of a resumed run: the checkpoint
+    carries the seconds of the earlier ones) at every validation, for learning curves over time."""
 
     def __init__(self) -> None:
         self._t0 = 0.0
+        self.earlier = 0.0  # seconds of the sessions before this one (from the checkpoint resumed)
+
+    @property
+    def total_seconds(self) -> float:
+        return self.earlier + (time.perf_counter() - self._t0 if self._t0 else 0.0)
 
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()
 
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.state.fn == "fit":
-            pl_module.log("time/elapsed_s", time.perf_counter() - self._t0)
+            pl_module.log("time/elapsed_s", self.total_seconds)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"elapsed_s": self.total_seconds}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.earlier = float(state_dict.get("elapsed_s", 0.0))
 
 
 class RngState(Callback):

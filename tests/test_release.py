@@ -1,0 +1,82 @@
+"""Release models: a finished run becomes a weights-only checkpoint and a model card that every loader accepts;
+names, truncated files and data-version mismatches are reported naming the file."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from arma.evaluation.generate import warn_release_versions
+from arma.models.checkpoint import RELEASE_KEY, CheckpointError, load_trained
+from arma.preprocess.versions import data_versions, version_mismatch
+from arma.training.release import release_run
+from tests.helpers import ROOT
+
+pytestmark = pytest.mark.slow
+
+
+def _release(ckpt: Path, out: Path, name: str = "foundation") -> tuple[Path, Path]:
+    return release_run(ckpt.parent.parent, name, out, "python train.py experiment=tiny")
+
+
+def test_a_run_becomes_a_weights_only_checkpoint_with_its_card(tiny_checkpoints: dict[str, Path],
+                                                             tmp_path: Path) -> None:
+    run_ckpt = tiny_checkpoints["meta"]
+    ckpt, card_path = _release(run_ckpt, tmp_path / "release", "meta")
+    saved = torch.load(ckpt, map_location="cpu", weights_only=False)
+    assert set(saved) == {"state_dict", "hyper_parameters", RELEASE_KEY}  # no optimizer, no loop state
+    assert ckpt.stat().st_size < run_ckpt.stat().st_size
+    original, released = load_trained(run_ckpt), load_trained(ckpt)
+    assert released.stage == "meta" and released.trained_on == saved[RELEASE_KEY]
+    for name in ("foundation", "predictor", "injector"):
+        a, b = getattr(original, name).state_dict(), getattr(released, name).state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    card = json.loads(card_path.read_text())
+    run = run_ckpt.parent.parent
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert card["sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest() and card["bytes"] == ckpt.stat().st_size
+    assert card["steps"] == metrics["global_step"] > 0
+    batch = OmegaConf.load(run / "config_resolved.yaml").loader.batch_size
+    assert card["samples_seen"] == metrics["global_step"] * batch
+    assert card["trained_on"] == data_versions(OmegaConf.load(run / "config_resolved.yaml"))
+    assert card["trained_on"]["data"] == "sumo_tiny" and card["stage"] == "meta"
+    assert card["fit_seconds"] > 0 and card["machine"]["cores"] >= 1 and card["reproduce"].startswith("python")
+    assert all(k.startswith("val/") for k in card["val"]) and card["val"]
+
+
+def test_release_names_and_unreadable_files(tiny_checkpoints: dict[str, Path], tmp_path: Path) -> None:
+    release = tmp_path / "release"
+    ckpt, _ = _release(tiny_checkpoints["foundation"], release)
+    assert load_trained(release / "foundation").path == ckpt  # ckpt=release/<name> without the suffix
+    with pytest.raises(CheckpointError, match=r"release/metta: no such checkpoint; .* holds: foundation"):
+        load_trained(release / "metta")
+    truncated = tmp_path / "truncated.ckpt"
+    truncated.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match=r"truncated.ckpt: not a readable checkpoint"):
+        load_trained(truncated)
+    text = tmp_path / "notes.ckpt"
+    torch.save({"weights": 1}, text)
+    with pytest.raises(CheckpointError, match=r"notes.ckpt: not a checkpoint of arma's train.py"):
+        load_trained(text)
+
+
+def test_loading_on_other_data_warns_naming_both_versions(tiny_checkpoints: dict[str, Path], tmp_path: Path,
+                                                          caplog: pytest.LogCaptureFixture) -> None:
+    ckpt, _ = _release(tiny_checkpoints["foundation"], tmp_path / "release")
+    nets = load_trained(ckpt)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        same = compose("generate", overrides=["data=sumo_tiny"])
+        other = compose("generate", overrides=["data=sumo_tiny", "labels.min_duration_frames=7"])
+    trained = nets.trained_on
+    assert version_mismatch(trained, data_versions(same)) == []
+    with caplog.at_level(logging.WARNING):
+        differ = warn_release_versions(other, nets)
+    assert len(differ) == 1 and differ[0].startswith("cache_key: trained on ")
+    assert trained["cache_key"] in caplog.text and data_versions(other)["cache_key"] in caplog.text
