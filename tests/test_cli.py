@@ -8,9 +8,15 @@ from pathlib import Path
 
 import pytest
 from helpers import ROOT, clean_env
+from hydra.utils import instantiate
 
 from arma.config import ConfigError
+from arma.models.checkpoint import CheckpointError
+from arma.models.config import ModelConfigError
+from arma.models.fast import SpeedConfigError
+from arma.training.foundation_runs import MissingFoundationError
 from arma.utils.cli import EXIT_USER_ERROR, user_errors
+from arma.utils.errors import MissingInputError, UserError
 
 
 def _run(script: str, *overrides: str, tmp_path: Path) -> subprocess.CompletedProcess[str]:
@@ -29,11 +35,21 @@ def _run(script: str, *overrides: str, tmp_path: Path) -> subprocess.CompletedPr
      "error: foundation_ckpt=missing.ckpt: no such checkpoint; train a foundation with `python train.py "
      "stage=foundation speed.compile=false"),
     ("tables.py", ["root=missing-runs"], "error: root=missing-runs: no such folder"),
+    ("tables.py", ["root=conf", "tables=[nope]"], "error: tables: 'nope' is no table"),
+    ("prepare.py", ["data.source=nope"], "error: data.source='nope': must be one of ['sumo', 'womd']"),
+    ("evaluate.py", ["eval=decision", "eval.num_rollouts=0", "ckpt=missing.ckpt"],
+     "error: eval.num_rollouts=0: must be >= 1"),
+    ("evaluate.py", ["eval=decision", "ckpt=missing.ckpt"], "error: ckpt=missing.ckpt: no such checkpoint"),
+    ("generate.py", ["ckpt=missing.ckpt", "scene=val/0", "inject=[{agent: ego, frame: 10, action: fly, frames: 40}]"],
+     "error: inject[0].action='fly': unknown meta-action"),
+    ("pipeline.py", ["evals=[nope]"], "error: evals: 'nope' is no evaluation"),
 ])
 def test_user_error_is_one_line_and_exit_2(script: str, overrides: list[str], message: str, tmp_path: Path) -> None:
     proc = _run(script, *overrides, tmp_path=tmp_path)
     assert proc.returncode == EXIT_USER_ERROR, proc.stderr[-3000:]
-    assert proc.stderr.strip().splitlines()[-1].startswith(message), proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [proc.stderr.strip().splitlines()[-1]], proc.stderr[-3000:]  # one line, the last
+    assert errors[0].startswith(message), proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr + proc.stdout
 
 
@@ -55,3 +71,28 @@ def test_bugs_and_full_error_keep_the_exception(tmp_path: Path, monkeypatch: pyt
     monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
     with pytest.raises(ConfigError), user_errors():
         raise ConfigError("shown with its traceback")
+
+
+def test_a_user_error_inside_an_instantiated_target_is_one_line(capsys: pytest.CaptureFixture[str],
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    target = {"_target_": "arma.training.schedules.warmup_cosine", "optimizer": None, "total_steps": 0}
+    with pytest.raises(SystemExit) as stop, user_errors():
+        instantiate(target)
+    assert stop.value.code == EXIT_USER_ERROR
+    assert capsys.readouterr().err.startswith("error: stage.scheduler.total_steps=0: must be a positive number")
+
+
+@pytest.mark.parametrize("error", [ConfigError, ModelConfigError, SpeedConfigError, CheckpointError,
+                                   MissingFoundationError, MissingInputError])
+def test_every_user_error_type_is_one_type(error: type[Exception]) -> None:
+    assert issubclass(error, UserError) and issubclass(error, ValueError)
+
+
+def test_a_missing_input_is_still_a_file_not_found(capsys: pytest.CaptureFixture[str],
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    with pytest.raises(SystemExit), user_errors():
+        raise MissingInputError("eval.list=x.json: no such benchmark list")
+    assert capsys.readouterr().err == "error: eval.list=x.json: no such benchmark list\n"
+    assert issubclass(MissingInputError, FileNotFoundError)

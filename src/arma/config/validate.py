@@ -21,6 +21,8 @@ from typing import Any, Literal, NotRequired, Required, Union
 
 from hydra.utils import get_object
 
+from arma.utils.errors import UserError
+
 MISSING_VALUE = "???"
 HYDRA_KEYS = frozenset({"_target_", "_partial_", "_convert_", "_recursive_", "_args_"})
 _UNIONS = (Union, types.UnionType)
@@ -28,7 +30,7 @@ _SEQUENCES = (list, tuple, Sequence)
 _MAPPINGS = (dict, Mapping)
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A composed config that does not fit its schema; one line per problem, each starting with the full key."""
 
 

@@ -11,6 +11,7 @@ from omegaconf import DictConfig
 
 from arma.preprocess import cache as preprocess_cache
 from arma.utils.atomic import write_json_atomic
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -21,7 +22,7 @@ SOURCES = {"sumo": "arma.data.sumo.prepare", "womd": "arma.data.womd.prepare"}
 def source_module(cfg: DictConfig) -> Any:
     name = cfg.data.get("source")
     if name not in SOURCES:
-        raise ValueError(f"data.source={name!r} is not one of {sorted(SOURCES)}")
+        raise UserError(f"data.source={name!r} is not one of {sorted(SOURCES)}")
     return importlib.import_module(SOURCES[name])
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from arma.data.scene import CURRENT_INDEX, HEADING, Scene, X, Y
 from arma.data.split import iter_scenes
 from arma.data.sumo.convert import STATIONARY_PATH_M as STILL_M
+from arma.utils.errors import MissingInputError
 
 TURN_DEG = 45.0  # half an ordinary junction turn
 U_TURN_DEG = 150.0  # most of a half circle
@@ -25,7 +26,7 @@ def dataset_table(dataset_dir: str | Path) -> str:
     """Scenes, shards, generation time and ego maneuver counts per split."""
     summaries = {p.parent.name: json.loads(p.read_text()) for p in sorted(Path(dataset_dir).glob("*/summary.json"))}
     if not summaries:
-        raise FileNotFoundError(f"{dataset_dir}: no <split>/summary.json (run `python prepare.py` first)")
+        raise MissingInputError(f"{dataset_dir}: no <split>/summary.json (run `python prepare.py` first)")
     maneuvers = sorted({m for s in summaries.values() for m in s.get("maneuvers", {})})
     head = ["split", "scenes", "shards", "agents/scene", "seconds", "scenes/s", "cache s", *maneuvers]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

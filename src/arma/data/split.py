@@ -20,6 +20,7 @@ import numpy as np
 
 from arma.data.scene import Scene
 from arma.utils.atomic import write_json_atomic, write_npz_atomic
+from arma.utils.errors import MissingInputError
 
 SUCCESS = "_SUCCESS.json"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -85,10 +86,10 @@ def shard_members(split_dir: str | os.PathLike, shards: int | None = None) -> li
     given), in a fixed order."""
     split_dir = Path(split_dir)
     if not split_dir.is_dir():
-        raise FileNotFoundError(f"{split_dir}: no such split folder (run `python prepare.py` first)")
+        raise MissingInputError(f"{split_dir}: no such split folder (run `python prepare.py` first)")
     shards = done_shards(split_dir, shards)
     if not shards:
-        raise FileNotFoundError(f"{split_dir}: no completed shard (no shard-*/{SUCCESS}); "
+        raise MissingInputError(f"{split_dir}: no completed shard (no shard-*/{SUCCESS}); "
                                 "run `python prepare.py` to (re)generate it")
     return [shard / name for shard in shards for name in read_shard_summary(shard)["scenes"]]
 

@@ -15,6 +15,7 @@ from arma.evaluation.counterfactuals import CounterfactualRule
 from arma.evaluation.decision_onset import OnsetRule
 from arma.rollout.plan import SOURCES
 from arma.rollout.sampling import SamplingConfig
+from arma.utils.errors import UserError
 
 EVAL_KINDS = ("decision", "realism", "intent", "decision_list")
 PROTOCOLS = ("paper", "hold")  # decision: the target forced for inject_frames frames, or over the whole horizon
@@ -51,25 +52,25 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         if self.name not in EVAL_KINDS:
-            raise ValueError(f"eval.name={self.name!r}: must be one of {list(EVAL_KINDS)} (eval=<name>)")
+            raise UserError(f"eval.name={self.name!r}: must be one of {list(EVAL_KINDS)} (eval=<name>)")
         for key in ("max_per_class", "num_rollouts", "num_steps", "batch_size", "inject_frames", "return_window"):
             if getattr(self, key) < 1:
-                raise ValueError(f"eval.{key}={getattr(self, key)}: must be >= 1")
+                raise UserError(f"eval.{key}={getattr(self, key)}: must be >= 1")
         if self.limit_scenes is not None and self.limit_scenes < 1:
-            raise ValueError(f"eval.limit_scenes={self.limit_scenes}: must be >= 1 or null")
+            raise UserError(f"eval.limit_scenes={self.limit_scenes}: must be >= 1 or null")
         for key in ("ego", "others"):
             if getattr(self, key) not in SOURCES:
-                raise ValueError(f"eval.{key}={getattr(self, key)!r}: must be one of {list(SOURCES)}")
+                raise UserError(f"eval.{key}={getattr(self, key)!r}: must be one of {list(SOURCES)}")
         if self.protocol not in PROTOCOLS:
-            raise ValueError(f"eval.protocol={self.protocol!r}: must be one of {list(PROTOCOLS)}")
+            raise UserError(f"eval.protocol={self.protocol!r}: must be one of {list(PROTOCOLS)}")
         if self.config not in REALISM_CONFIGS:
-            raise ValueError(f"eval.config={self.config!r}: must be one of {list(REALISM_CONFIGS)}")
+            raise UserError(f"eval.config={self.config!r}: must be one of {list(REALISM_CONFIGS)}")
         if not all(isinstance(v, str) for v in self.viewer_scenes):
-            raise ValueError(f"eval.viewer_scenes={self.viewer_scenes!r}: expected a list of scenario ids")
+            raise UserError(f"eval.viewer_scenes={self.viewer_scenes!r}: expected a list of scenario ids")
         if self.viewer_scenes and self.name != "decision":
-            raise ValueError(f"eval.viewer_scenes: only eval=decision writes viewers (eval={self.name})")
+            raise UserError(f"eval.viewer_scenes: only eval=decision writes viewers (eval={self.name})")
         if self.name in ("decision", "intent", "decision_list") and not self.list:
-            raise ValueError(f"eval.list: eval={self.name} needs the benchmark list file")
+            raise UserError(f"eval.list: eval={self.name} needs the benchmark list file")
 
 
 def _type_ok(value: Any, hint: Any) -> bool:
@@ -94,13 +95,13 @@ def _nested(key: str, value: Any) -> Any:
     """The dataclass of ``eval.<key>`` from its mapping (unknown keys and wrong types fail naming the key)."""
     cls = NESTED[key]
     if not isinstance(value, Mapping):
-        raise ValueError(f"eval.{key}={value!r}: must be a mapping of {[f.name for f in dataclasses.fields(cls)]}")
+        raise UserError(f"eval.{key}={value!r}: must be a mapping of {[f.name for f in dataclasses.fields(cls)]}")
     hints, names = typing.get_type_hints(cls), {f.name for f in dataclasses.fields(cls)}
     for name, item in value.items():
         if name not in names:
-            raise ValueError(f"eval.{key}.{name}: unknown key (keys: {sorted(names)})")
+            raise UserError(f"eval.{key}.{name}: unknown key (keys: {sorted(names)})")
         if not _type_ok(item, hints[name]) or item < 0:
-            raise ValueError(f"eval.{key}.{name}={item!r}: expected a non-negative {hints[name]}")
+            raise UserError(f"eval.{key}.{name}={item!r}: expected a non-negative {hints[name]}")
     return cls(**{name: float(item) for name, item in value.items()})
 
 
@@ -111,16 +112,16 @@ def eval_config(values: Mapping[str, Any]) -> EvalConfig:
     names = {f.name for f in dataclasses.fields(EvalConfig)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ValueError(f"eval.{unknown[0]}: unknown key (keys: {sorted(names)})")
+        raise UserError(f"eval.{unknown[0]}: unknown key (keys: {sorted(names)})")
     sampling = values.pop("sampling", None)
     if sampling is not None and not isinstance(sampling, Mapping):
-        raise ValueError(f"eval.sampling={sampling!r}: must be a mapping of temperature, top_k, top_p")
+        raise UserError(f"eval.sampling={sampling!r}: must be a mapping of temperature, top_k, top_p")
     nested = {key: _nested(key, values.pop(key)) for key in NESTED if values.get(key) is not None}
     for key, value in values.items():
         if not _type_ok(value, hints[key]):
-            raise ValueError(f"eval.{key}={value!r}: expected {hints[key]}")
+            raise UserError(f"eval.{key}={value!r}: expected {hints[key]}")
     try:
         parsed = SamplingConfig.from_mapping(sampling)
     except ValueError as err:
-        raise ValueError(f"eval.{err}") from None
+        raise UserError(f"eval.{err}") from None
     return EvalConfig(**values, **nested, sampling=parsed)

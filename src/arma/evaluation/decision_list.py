@@ -54,6 +54,7 @@ from arma.labels.meta_action import META_ACTION_NAMES, MetaAction
 from arma.metrics.decision import DECISION_CLASSES, KEEP_LANE_SHARE, MANEUVERS, performs
 from arma.metrics.offroad import has_road_edges
 from arma.utils.atomic import write_bytes_atomic
+from arma.utils.errors import MissingInputError, UserError
 
 log = logging.getLogger(__name__)
 
@@ -213,7 +214,7 @@ def write_list(document: Mapping[str, Any], path: Path) -> Path:
 
 def _benchmark_class(path: Path, field: str, name: Any) -> int:
     if name not in META_ACTION_NAMES or META_ACTION_NAMES.index(name) not in {int(c) for c in DECISION_CLASSES}:
-        raise ValueError(f"{path}: {field}={name!r} is not a benchmark class")
+        raise UserError(f"{path}: {field}={name!r} is not a benchmark class")
     return META_ACTION_NAMES.index(name)
 
 
@@ -221,12 +222,12 @@ def read_list(path: Path) -> list[Candidate]:
     """The scenes of a list file; a wrong format or version fails naming the file and the field, an older version
     loads with a warning naming it."""
     if not path.is_file():
-        raise FileNotFoundError(f"eval.list={path}: no such benchmark list; build it with `python evaluate.py "
+        raise MissingInputError(f"eval.list={path}: no such benchmark list; build it with `python evaluate.py "
                                 "eval=decision_list` (see README, Evaluation)")
     doc = json.loads(path.read_text())
     if doc.get("format") != LIST_FORMAT or doc.get("version") not in READABLE_VERSIONS:
-        raise ValueError(f"{path}: field 'format'/'version' = {doc.get('format')!r}/{doc.get('version')!r}, "
-                         f"expected {LIST_FORMAT!r}/one of {list(READABLE_VERSIONS)}")
+        raise UserError(f"{path}: field 'format'/'version' = {doc.get('format')!r}/{doc.get('version')!r}, "
+                        f"expected {LIST_FORMAT!r}/one of {list(READABLE_VERSIONS)}")
     if doc["version"] != LIST_VERSION:
         log.warning("%s: a version %d decision list (current: %d): mined without the onset rule, no counterfactual "
                     "targets; rebuild it with `python evaluate.py eval=decision_list`", path, doc["version"],

@@ -35,6 +35,7 @@ from arma.rollout.plan import SOURCES, Injection, MetaPlan, build_plan, parse_in
 from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
 from arma.utils.atomic import write_npz_atomic
+from arma.utils.errors import MissingInputError, UserError
 from arma.viz.rollouts import render_rollouts
 from arma.viz.viewer import RolloutSet, write_viewer
 
@@ -76,7 +77,7 @@ class GenerateOutput:
 
 def _positive_int(value: Any, key: str, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{key}={value!r}: must be an integer >= {minimum}")
+        raise UserError(f"{key}={value!r}: must be an integer >= {minimum}")
     return value
 
 
@@ -84,7 +85,7 @@ def parse_scene(value: Any) -> tuple[str, str]:
     """``"val/3"`` or ``"val/<scenario_id>"`` -> (split, index or id)."""
     split, _, ref = str(value).partition("/")
     if not split or not ref:
-        raise ValueError(f"scene={value!r}: must be <split>/<index> or <split>/<scenario_id>, e.g. val/0")
+        raise UserError(f"scene={value!r}: must be <split>/<index> or <split>/<scenario_id>, e.g. val/0")
     return split, ref
 
 
@@ -92,33 +93,33 @@ def parse_device(value: Any) -> torch.device:
     try:
         device = torch.device(str(value))
     except RuntimeError as err:
-        raise ValueError(f"device={value!r}: not a torch device ({err})") from None
+        raise UserError(f"device={value!r}: not a torch device ({err})") from None
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device={value!r}: CUDA is not available on this machine (use device=cpu)")
+        raise UserError(f"device={value!r}: CUDA is not available on this machine (use device=cpu)")
     return device
 
 
 def _source(value: Any, key: str) -> str:
     if value not in SOURCES:
-        raise ValueError(f"{key}={value!r}: must be one of {list(SOURCES)}")
+        raise UserError(f"{key}={value!r}: must be one of {list(SOURCES)}")
     return str(value)
 
 
 def _inject_items(value: Any) -> list[dict[str, Any]]:
     items = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
     if not isinstance(items, list) or not all(isinstance(item, Mapping) for item in items):
-        raise ValueError(f"inject={items!r}: must be a list like [{{agent: ego, frame: 10, "
-                         "action: left_lane_change, frames: 40}]")
+        raise UserError(f"inject={items!r}: must be a list like [{{agent: ego, frame: 10, "
+                        "action: left_lane_change, frames: 40}]")
     return [dict(item) for item in items]
 
 
 def _sampling(value: Any) -> SamplingConfig:
     values = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
     if not isinstance(values, Mapping):
-        raise ValueError(f"sampling={values!r}: must be a mapping of temperature, top_k, top_p")
+        raise UserError(f"sampling={values!r}: must be a mapping of temperature, top_k, top_p")
     for name, number in values.items():
         if isinstance(number, bool) or not isinstance(number, int | float):
-            raise ValueError(f"sampling.{name}={number!r}: must be a number")
+            raise UserError(f"sampling.{name}={number!r}: must be a number")
     return SamplingConfig.from_mapping(values)
 
 
@@ -128,10 +129,10 @@ def parse_options(cfg: DictConfig) -> GenerateOptions:
     inject = _inject_items(cfg.inject)
     seed = cfg.seed
     if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ValueError(f"seed={seed!r}: must be an integer")
+        raise UserError(f"seed={seed!r}: must be an integer")
     viewer = cfg.get("viewer", False)
     if not isinstance(viewer, bool):
-        raise ValueError(f"viewer={viewer!r}: must be true or false")
+        raise UserError(f"viewer={viewer!r}: must be true or false")
     return GenerateOptions(
         ckpt=Path(str(cfg.ckpt)), split=split, scene=ref, inject=inject, injections=parse_injections(inject),
         num_rollouts=_positive_int(cfg.num_rollouts, "num_rollouts"),
@@ -144,7 +145,7 @@ def split_cache(cfg: DictConfig, split: str) -> Path:
     """The preprocessing cache of one split of ``cfg.data`` (unknown splits fail naming ``scene``)."""
     splits = list(cfg.data.splits)
     if split not in splits:
-        raise ValueError(f"scene={cfg.scene}: data={cfg.data.name} has no split {split!r} (splits: {splits})")
+        raise UserError(f"scene={cfg.scene}: data={cfg.data.name} has no split {split!r} (splits: {splits})")
     return prepared_cache(cfg, split)
 
 
@@ -156,8 +157,8 @@ def find_sample(cache: Path, ref: str, scene: str) -> Path:
     for path in files:
         if path.stem.partition("-")[2] == ref and str(load_sample(path)["scenario_id"]) == ref:
             return path
-    raise ValueError(f"scene={scene}: no scene {ref!r} in {cache} (it holds {len(files)} scenes: an index in "
-                     f"[0, {len(files)}) or a scenario id such as {files[0].stem.partition('-')[2]!r})")
+    raise UserError(f"scene={scene}: no scene {ref!r} in {cache} (it holds {len(files)} scenes: an index in "
+                    f"[0, {len(files)}) or a scenario id such as {files[0].stem.partition('-')[2]!r})")
 
 
 def scene_file(sample_path: Path) -> Path:
@@ -168,11 +169,11 @@ def scene_file(sample_path: Path) -> Path:
 def load_scene(sample_path: Path, scenario_id: str, scene: str) -> Scene:
     path = scene_file(sample_path)
     if not path.is_file():
-        raise FileNotFoundError(f"scene={scene}: the cached sample {sample_path} has no scene file {path}")
+        raise MissingInputError(f"scene={scene}: the cached sample {sample_path} has no scene file {path}")
     loaded = Scene.load(path)
     if loaded.scenario_id != scenario_id:
-        raise ValueError(f"scene={scene}: {path} holds scene {loaded.scenario_id!r}, its cached sample "
-                         f"{scenario_id!r} (rebuild the cache with prepare.py)")
+        raise UserError(f"scene={scene}: {path} holds scene {loaded.scenario_id!r}, its cached sample "
+                        f"{scenario_id!r} (rebuild the cache with prepare.py)")
     return loaded
 
 
@@ -181,8 +182,8 @@ def meta_sources(nets: TrainedNetworks, options: GenerateOptions) -> tuple[str, 
     if nets.stage != FOUNDATION:
         return options.ego, options.others
     if options.injections:
-        raise ValueError(f"inject: ckpt={nets.path} is a foundation checkpoint, which takes no meta-actions; "
-                         "inject needs a meta / joint / long_interval / regression checkpoint (or use inject=[])")
+        raise UserError(f"inject: ckpt={nets.path} is a foundation checkpoint, which takes no meta-actions; "
+                        "inject needs a meta / joint / long_interval / regression checkpoint (or use inject=[])")
     if (options.ego, options.others) != (FOUNDATION, FOUNDATION):
         log.info("ckpt is a foundation checkpoint: ego and others run as foundation (no meta-actions)")
     return FOUNDATION, FOUNDATION
@@ -193,11 +194,11 @@ def check_frames(nets: TrainedNetworks, num_steps: int, current: int, key: str =
     name ``key``)."""
     frames = current + 1 + num_steps
     if frames > nets.cfg.max_frames:
-        raise ValueError(f"{key}={num_steps}: {frames} frames (current frame {current} + 1 + {key}) exceed "
-                         f"the checkpoint's model.max_frames={nets.cfg.max_frames}")
+        raise UserError(f"{key}={num_steps}: {frames} frames (current frame {current} + 1 + {key}) exceed "
+                        f"the checkpoint's model.max_frames={nets.cfg.max_frames}")
     if nets.regression is not None and num_steps != nets.cfg.future_frames:
-        raise ValueError(f"{key}={num_steps}: the regression checkpoint predicts model.future_frames="
-                         f"{nets.cfg.future_frames} frames")
+        raise UserError(f"{key}={num_steps}: the regression checkpoint predicts model.future_frames="
+                        f"{nets.cfg.future_frames} frames")
 
 
 def step_function(cfg: DictConfig, nets: TrainedNetworks) -> StepFn:
@@ -205,8 +206,8 @@ def step_function(cfg: DictConfig, nets: TrainedNetworks) -> StepFn:
     tokens = tokens_config(cfg.tokens)
     vocab = ActionVocab.from_config(tokens.vocab)
     if nets.foundation is not None and vocab.size != nets.cfg.d_a:
-        raise ValueError(f"tokens.vocab: {vocab.size} tokens (n_acc * n_yaw) but the checkpoint has model.d_a="
-                         f"{nets.cfg.d_a}; use the tokens.* config it was trained with")
+        raise UserError(f"tokens.vocab: {vocab.size} tokens (n_acc * n_yaw) but the checkpoint has model.d_a="
+                        f"{nets.cfg.d_a}; use the tokens.* config it was trained with")
     return ctra_step_fn(vocab, tokens.dt)
 
 

@@ -19,6 +19,7 @@ from arma.labels.meta_action import MetaAction
 from arma.metrics.intent import IntentMetric, confusion, maneuver_end, returns_to_keep_lane
 from arma.models.checkpoint import TrainedNetworks
 from arma.training.collate import TrainBatch
+from arma.utils.errors import UserError
 
 TEACHER, RETURN = "teacher_forced", "return"
 RETURN_CLASSES = (MetaAction.LEFT_LANE_CHANGE, MetaAction.RIGHT_LANE_CHANGE, MetaAction.TURN_LEFT,
@@ -49,11 +50,11 @@ class IntentTask(EvalTask):
     def __init__(self, ctx: TaskContext, items: Sequence[EvalItem]) -> None:
         nets = ctx.nets
         if nets is None:
-            raise ValueError("eval=intent: ckpt=log replays the logged futures, which predict no meta-actions (use a "
-                             "meta / joint / long_interval / regression checkpoint)")
+            raise UserError("eval=intent: ckpt=log replays the logged futures, which predict no meta-actions (use a "
+                            "meta / joint / long_interval / regression checkpoint)")
         if nets.regression is None and nets.predictor is None:
-            raise ValueError(f"eval=intent: ckpt={nets.path} is a {nets.stage} checkpoint, which predicts no "
-                             "meta-actions (use a meta / joint / long_interval / regression checkpoint)")
+            raise UserError(f"eval=intent: ckpt={nets.path} is a {nets.stage} checkpoint, which predicts no "
+                            "meta-actions (use a meta / joint / long_interval / regression checkpoint)")
         super().__init__(ctx, items)
 
     @classmethod

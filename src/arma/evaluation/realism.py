@@ -20,6 +20,7 @@ from arma.metrics.means import FieldMeans
 from arma.metrics.realism import buckets, score_scenario
 from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.utils.atomic import write_npz_atomic
+from arma.utils.errors import UserError
 
 ROLLOUTS_DIR = "rollouts"
 SUBMISSION_DIR = "submission"
@@ -35,9 +36,9 @@ def submission_metadata(values: Mapping[str, Any], nets_parameters: int) -> Subm
     try:
         return SubmissionMetadata(**values).check()
     except TypeError as err:
-        raise ValueError(f"eval.submission: {err}") from None
+        raise UserError(f"eval.submission: {err}") from None
     except ValueError as err:
-        raise ValueError(f"eval.submission: {err} (set eval.submission.<field>)") from None
+        raise UserError(f"eval.submission: {err} (set eval.submission.<field>)") from None
 
 
 def _parameters_text(count: int) -> str:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from arma.utils.atomic import write_bytes_atomic
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -28,9 +29,9 @@ def check_identity(out: Path, identity: Mapping[str, Any]) -> None:
         old = json.loads(path.read_text())
         differ = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
         if differ:
-            raise ValueError(f"{path}: this run directory holds results of another evaluation ({differ[0]}: "
-                             f"{old.get(differ[0])!r} there, {identity.get(differ[0])!r} now); use a new "
-                             "hydra.run.dir")
+            raise UserError(f"{path}: this run directory holds results of another evaluation ({differ[0]}: "
+                            f"{old.get(differ[0])!r} there, {identity.get(differ[0])!r} now); use a new "
+                            "hydra.run.dir")
         return
     write_bytes_atomic(path, (json.dumps(dict(identity), indent=1, sort_keys=True) + "\n").encode())
 

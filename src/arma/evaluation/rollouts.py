@@ -23,6 +23,7 @@ from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import MetaPlan, build_plan
 from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch
+from arma.utils.errors import UserError
 
 LOG_REPLAY = "log"
 MOMENTUM = "momentum"
@@ -126,7 +127,7 @@ def replay_futures(kind: str, batch: TrainBatch, num_rollouts: int, num_steps: i
     if kind == LOG_REPLAY:
         return log_replay(batch, num_rollouts, num_steps)
     if kind not in REPLAYS:
-        raise ValueError(f"ckpt={kind!r}: not one of {list(REPLAYS)}")
+        raise UserError(f"ckpt={kind!r}: not one of {list(REPLAYS)}")
     return extrapolated(batch, num_rollouts, num_steps, dt, turning=kind == MOMENTUM)
 
 

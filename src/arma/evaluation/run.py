@@ -28,6 +28,7 @@ from arma.models.checkpoint import load_trained
 from arma.models.fast import configure_speed
 from arma.preprocess.cache import prepared_cache
 from arma.training.callbacks import CpuThreads
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -36,13 +37,13 @@ TASKS: dict[str, type[EvalTask]] = {"decision": DecisionTask, "intent": IntentTa
 
 def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
     if cfg.ckpt is None:
-        raise ValueError(f"ckpt: eval={ecfg.name} needs a checkpoint (ckpt=<run>/checkpoints/last.ckpt, or ckpt=log "
-                         "to score the logged futures, ckpt=momentum / constant_velocity for the ego's momentum)")
+        raise UserError(f"ckpt: eval={ecfg.name} needs a checkpoint (ckpt=<run>/checkpoints/last.ckpt, or ckpt=log "
+                        "to score the logged futures, ckpt=momentum / constant_velocity for the ego's momentum)")
     nets, replay = None, str(cfg.ckpt)
     if replay in REPLAYS and replay != LOG_REPLAY and (ecfg.protocol != "paper" or ecfg.inject_frames != 1):
         key = "eval.protocol" if ecfg.protocol != "paper" else "eval.inject_frames"
-        raise ValueError(f"{key}={getattr(ecfg, key[5:])!r}: ckpt={replay} has no control input, so it has no "
-                         "injection schedule (its rows are the same under every protocol; drop the key)")
+        raise UserError(f"{key}={getattr(ecfg, key[5:])!r}: ckpt={replay} has no control input, so it has no "
+                        "injection schedule (its rows are the same under every protocol; drop the key)")
     if replay not in REPLAYS:
         warn_other_data(cfg, Path(str(cfg.ckpt)))
         nets = load_trained(Path(str(cfg.ckpt)))
@@ -72,8 +73,8 @@ def check_viewer_scenes(ecfg: EvalConfig, task: EvalTask) -> None:
     known = set(ids)
     missing = [v for v in ecfg.viewer_scenes if v not in known]
     if missing:
-        raise ValueError(f"eval.viewer_scenes: {missing[0]!r} is not among the {len(ids)} scenes of this run "
-                         f"(eval.list / eval.limit_scenes; e.g. {ids[:3]})")
+        raise UserError(f"eval.viewer_scenes: {missing[0]!r} is not among the {len(ids)} scenes of this run "
+                        f"(eval.list / eval.limit_scenes; e.g. {ids[:3]})")
 
 
 def mine_list(cfg: DictConfig, ecfg: EvalConfig) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from arma.evaluation.generate import scene_file
 from arma.preprocess.cache import load_sample, sample_files
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import spread
+from arma.utils.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -57,8 +58,8 @@ def listed_items(cache: Path, listed: Sequence[tuple[str, int]], limit: int | No
     index = cache_index(cache)
     missing = [sid for sid, _ in listed if sid not in index]
     if missing:
-        raise ValueError(f"{source}: {len(missing)} listed scenes are not in {cache} (e.g. {missing[0]!r}); the list "
-                         "was built from other data: rebuild it with `python evaluate.py eval=decision_list`")
+        raise UserError(f"{source}: {len(missing)} listed scenes are not in {cache} (e.g. {missing[0]!r}); the list "
+                        "was built from other data: rebuild it with `python evaluate.py eval=decision_list`")
     return [EvalItem(index[listed[i][0]], listed[i][0], listed[i][1], part) for i in spread(len(listed), limit)]
 
 
@@ -77,8 +78,8 @@ class EvalScenes(Dataset):
         path = scene_file(item.sample_path)
         scene = Scene.load(path)
         if scene.scenario_id != item.scenario_id or str(sample["scenario_id"]) != item.scenario_id:
-            raise ValueError(f"{path}: holds scene {scene.scenario_id!r}, its cached sample "
-                             f"{sample['scenario_id']!r}, expected {item.scenario_id!r} (rebuild the cache)")
+            raise UserError(f"{path}: holds scene {scene.scenario_id!r}, its cached sample "
+                            f"{sample['scenario_id']!r}, expected {item.scenario_id!r} (rebuild the cache)")
         return item, sample, scene
 
 

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from arma.evaluation.decision_list import list_name
 from arma.experiments.plan import EVAL_TASKS, Profile, Variant, profile_from, variants_from
 from arma.experiments.runs import Job, ensure, run_always
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -37,11 +38,11 @@ def eval_dir(root: Path, task: str, variant: str, seed: int) -> Path:
 def chain(variants: Mapping[str, Variant], name: str) -> list[Variant]:
     """The variant and those it starts from, first trained first."""
     if name not in variants:
-        raise ValueError(f"variant={name!r}: no such variant (known: {sorted(variants)})")
+        raise UserError(f"variant={name!r}: no such variant (known: {sorted(variants)})")
     out: list[Variant] = []
     while name is not None:
         if any(v.name == name for v in out):
-            raise ValueError(f"variants.{name}.needs: a cycle ({' -> '.join(v.name for v in out)})")
+            raise UserError(f"variants.{name}.needs: a cycle ({' -> '.join(v.name for v in out)})")
         out.insert(0, variants[name])
         name = variants[name].needs
     return out
@@ -88,7 +89,7 @@ def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
     evals = list(cfg.evals)
     bad = [t for t in evals if t not in EVAL_TASKS]
     if bad:
-        raise ValueError(f"evals: {bad[0]!r} is no evaluation (known: {list(EVAL_TASKS)})")
+        raise UserError(f"evals: {bad[0]!r} is no evaluation (known: {list(EVAL_TASKS)})")
     seed, dry = int(cfg.seed), bool(cfg.dry_run)
     root = profile_root(Path(cfg.paths.log_dir), profile)
     common = (f"paths.data_dir={cfg.paths.data_dir}",)

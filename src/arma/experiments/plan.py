@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from arma.utils.errors import UserError
+
 EVAL_TASKS = ("decision", "realism", "intent")
 REPLAYS = ("log", "momentum", "constant_velocity")  # evaluate.py's ckpt= values that need no checkpoint
 
@@ -46,7 +48,7 @@ def _strings(value: Any, key: str) -> tuple[str, ...]:
     if value is None:
         return ()
     if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-        raise ValueError(f"{key}: expected a list of override strings, got {value!r}")
+        raise UserError(f"{key}: expected a list of override strings, got {value!r}")
     return tuple(value)
 
 
@@ -54,7 +56,7 @@ def _mapping(value: Any, key: str) -> Mapping[str, Any]:
     if value is None:
         return {}
     if not isinstance(value, Mapping):
-        raise ValueError(f"{key}: expected a mapping, got {value!r}")
+        raise UserError(f"{key}: expected a mapping, got {value!r}")
     return value
 
 
@@ -65,16 +67,16 @@ def variants_from(raw: Mapping[str, Any]) -> dict[str, Variant]:
         spec = _mapping(spec, f"variants.{name}")
         unknown = set(spec) - {"train", "needs", "replay"}
         if unknown:
-            raise ValueError(f"variants.{name}.{sorted(unknown)[0]}: unknown key (known: train, needs, replay)")
+            raise UserError(f"variants.{name}.{sorted(unknown)[0]}: unknown key (known: train, needs, replay)")
         needs, replay = spec.get("needs"), spec.get("replay")
         if needs is not None and not isinstance(needs, str):
-            raise ValueError(f"variants.{name}.needs: expected a variant name, got {needs!r}")
+            raise UserError(f"variants.{name}.needs: expected a variant name, got {needs!r}")
         if replay is not None and (replay not in REPLAYS or spec.get("train") or needs):
-            raise ValueError(f"variants.{name}.replay={replay!r}: one of {list(REPLAYS)}, with no train or needs")
+            raise UserError(f"variants.{name}.replay={replay!r}: one of {list(REPLAYS)}, with no train or needs")
         out[name] = Variant(name, _strings(spec.get("train"), f"variants.{name}.train"), needs, replay)
     for v in out.values():
         if v.needs is not None and v.needs not in out:
-            raise ValueError(f"variants.{v.name}.needs={v.needs!r}: no such variant (known: {sorted(out)})")
+            raise UserError(f"variants.{v.name}.needs={v.needs!r}: no such variant (known: {sorted(out)})")
     return out
 
 
@@ -84,28 +86,28 @@ def profile_from(raw: Mapping[str, Any], variants: Mapping[str, Variant]) -> Pro
     known = {"name", "data", "prepare", "train", "variant_train", "evaluate", "needs", "shared"}
     unknown = set(raw) - known
     if unknown:
-        raise ValueError(f"profile.{sorted(unknown)[0]}: unknown key (known: {sorted(known)})")
+        raise UserError(f"profile.{sorted(unknown)[0]}: unknown key (known: {sorted(known)})")
     for key in ("name", "data"):
         if not isinstance(raw.get(key), str) or not raw.get(key):
-            raise ValueError(f"profile.{key}: expected a non-empty string, got {raw.get(key)!r}")
+            raise UserError(f"profile.{key}: expected a non-empty string, got {raw.get(key)!r}")
     variant_train = {}
     for name, overrides in _mapping(raw.get("variant_train"), "profile.variant_train").items():
         if name not in variants:
-            raise ValueError(f"profile.variant_train.{name}: no such variant (known: {sorted(variants)})")
+            raise UserError(f"profile.variant_train.{name}: no such variant (known: {sorted(variants)})")
         variant_train[name] = _strings(overrides, f"profile.variant_train.{name}")
     evaluate = {}
     for task, overrides in _mapping(raw.get("evaluate"), "profile.evaluate").items():
         if task not in EVAL_TASKS:
-            raise ValueError(f"profile.evaluate.{task}: no such evaluation (known: {list(EVAL_TASKS)})")
+            raise UserError(f"profile.evaluate.{task}: no such evaluation (known: {list(EVAL_TASKS)})")
         evaluate[task] = _strings(overrides, f"profile.evaluate.{task}")
     needs = {}
     for name, start in _mapping(raw.get("needs"), "profile.needs").items():
         if name not in variants or start not in variants:
-            raise ValueError(f"profile.needs.{name}={start!r}: no such variant (known: {sorted(variants)})")
+            raise UserError(f"profile.needs.{name}={start!r}: no such variant (known: {sorted(variants)})")
         needs[name] = start
     shared = _strings(raw.get("shared"), "profile.shared")
     for name in shared:
         if name not in variants:
-            raise ValueError(f"profile.shared: {name!r} is no variant (known: {sorted(variants)})")
+            raise UserError(f"profile.shared: {name!r} is no variant (known: {sorted(variants)})")
     return Profile(raw["name"], raw["data"], _strings(raw.get("prepare"), "profile.prepare"),
                    _strings(raw.get("train"), "profile.train"), variant_train, evaluate, needs, shared)

@@ -13,6 +13,7 @@ from arma.models.config import LEGACY_DEFAULTS, ModelConfig, model_config
 from arma.models.foundation import FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
 from arma.models.regression import RegressionModel
+from arma.utils.errors import UserError
 
 # stage name -> (networks it holds, meta-action horizon)
 STAGE_NETWORKS: dict[str, tuple[tuple[str, ...], str | None]] = {
@@ -26,7 +27,7 @@ _BUILDERS: dict[str, type[nn.Module]] = {"foundation": FoundationModel, "predict
                                          "injector": MetaActionInjector, "regression": RegressionModel}
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint that cannot be loaded as a trained stage; the message names the file and the key."""
 
 

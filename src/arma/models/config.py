@@ -21,6 +21,7 @@ from arma.data.scene import DT
 from arma.kinematics.config import VocabConfig
 from arma.kinematics.vocab import ActionVocab
 from arma.labels.meta_action import NUM_META_ACTIONS
+from arma.utils.errors import UserError
 
 ROPE_2D_BLOCK = 4  # dims per (x, y) frequency: one rotated pair for x, one for y
 KEY_PREFIX = "model"
@@ -35,7 +36,7 @@ def _default_bins(axis: str) -> tuple[float, ...]:
     return tuple(getattr(ActionVocab.from_config(VocabConfig()), f"{axis}_bins").tolist())
 
 
-class ModelConfigError(ValueError):
+class ModelConfigError(UserError):
     """An invalid model size; the message starts with the offending key (``model.<name>``)."""
 
 

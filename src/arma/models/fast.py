@@ -21,13 +21,14 @@ import torch
 from omegaconf import OmegaConf
 
 from arma.models import rope
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 KEY_PREFIX = "speed"
 PROBE_TOLERANCE = 1e-4  # max |compiled - reference| on the probe, relative to the reference's largest value
 
 
-class SpeedConfigError(ValueError):
+class SpeedConfigError(UserError):
     """An invalid ``speed`` value; the message starts with the offending key."""
 
 

@@ -29,6 +29,7 @@ from arma.labels import labeler as _labeler
 from arma.preprocess.map_tokens import MapTokenConfig
 from arma.preprocess.sample import SelectionConfig, build_samples
 from arma.utils.atomic import write_bytes_atomic
+from arma.utils.errors import MissingInputError, UserError
 
 CACHE_GROUPS = ("tokens", "labels", "preprocess")
 # Bump when the sample format or an algorithm behind it changes, so old caches are not reused.
@@ -55,7 +56,7 @@ def prepared_cache(cfg: DictConfig, split: str) -> Path:
     builds it."""
     path = cache_dir(Path(cfg.paths.data_dir) / cfg.data.name / split, cfg)
     if not path.is_dir():
-        raise FileNotFoundError(
+        raise MissingInputError(
             f"{path}: no preprocessing cache for data={cfg.data.name} with this tokens/labels/preprocess config "
             f"(key {cache_key(cfg)}); build it with `python prepare.py data={cfg.data.name}` and the same "
             "paths.data_dir / tokens.* / labels.* / preprocess.* overrides")
@@ -82,7 +83,7 @@ class _Pipeline:
         tokens = tokens_config(c.tokens)
         p = c.preprocess
         if p.batch_scenes < 1:
-            raise ValueError(f"preprocess.batch_scenes={p.batch_scenes} must be >= 1")
+            raise UserError(f"preprocess.batch_scenes={p.batch_scenes} must be >= 1")
         return cls(ActionVocab.from_config(tokens.vocab), tokens, label_config(OmegaConf.to_container(c.labels)),
                    MapTokenConfig(**p.map), SelectionConfig(int(p.max_agents)), int(p.batch_scenes))
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from arma.data.codes import POLYGON_TYPES, SignalState
 from arma.data.scene import Scene, X, Y
+from arma.utils.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -26,11 +27,11 @@ class MapTokenConfig:
 
     def __post_init__(self) -> None:
         if self.num_points < 2:
-            raise ValueError(f"preprocess.map.num_points={self.num_points} must be >= 2")
+            raise UserError(f"preprocess.map.num_points={self.num_points} must be >= 2")
         if self.segment_length <= 0:
-            raise ValueError(f"preprocess.map.segment_length={self.segment_length} must be > 0")
+            raise UserError(f"preprocess.map.segment_length={self.segment_length} must be > 0")
         if self.max_tokens < 1:
-            raise ValueError(f"preprocess.map.max_tokens={self.max_tokens} must be >= 1")
+            raise UserError(f"preprocess.map.max_tokens={self.max_tokens} must be >= 1")
 
 
 @dataclass

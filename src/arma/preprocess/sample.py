@@ -19,6 +19,7 @@ from arma.data.scene import HEADING, HEIGHT, LENGTH, VX, VY, Scene, X, Y
 from arma.kinematics import ActionVocab, TokensConfig, infer_actions
 from arma.labels import LabelConfig, label_meta_actions, long_interval_labels
 from arma.preprocess.map_tokens import MapTokenConfig, map_tokens
+from arma.utils.errors import UserError
 
 # Channels of ``log_state`` [N, T, 5].
 LOG_CHANNELS = ("x", "y", "heading", "vx", "vy")
@@ -30,7 +31,7 @@ class SelectionConfig:
 
     def __post_init__(self) -> None:
         if self.max_agents < 1:
-            raise ValueError(f"preprocess.max_agents={self.max_agents} must be >= 1")
+            raise UserError(f"preprocess.max_agents={self.max_agents} must be >= 1")
 
 
 def select_agents(scene: Scene, cfg: SelectionConfig) -> np.ndarray:

@@ -24,6 +24,7 @@ from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
 from arma.rollout.buffers import RolloutBuffers, make_buffers
 from arma.rollout.meta_source import MetaSource
 from arma.rollout.sampling import SamplingConfig, draw_uniform, sample_tokens
+from arma.utils.errors import UserError
 
 StepFn = Callable[[Tensor, Tensor], Tensor]  # (state [..., 4], token [...]) -> next state [..., 4]
 META_HORIZONS = ("frame", "interval")
@@ -44,7 +45,7 @@ class RolloutConfig:
 
     def __post_init__(self) -> None:
         if self.meta_horizon not in META_HORIZONS:
-            raise ValueError(f"rollout.meta_horizon={self.meta_horizon!r}: must be one of {list(META_HORIZONS)}")
+            raise UserError(f"rollout.meta_horizon={self.meta_horizon!r}: must be one of {list(META_HORIZONS)}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> RolloutConfig:
@@ -106,7 +107,7 @@ class RolloutEngine:
         self.predictor, self.injector = predictor, injector
         frames = self.cfg.current_index + 1 + self.cfg.num_steps
         if frames > foundation.cfg.max_frames:
-            raise ValueError(f"rollout needs {frames} frames > model.max_frames={foundation.cfg.max_frames}")
+            raise UserError(f"rollout needs {frames} frames > model.max_frames={foundation.cfg.max_frames}")
 
     def run(self, batch: ModelBatch, meta_actions: Tensor | None = None, meta_source: Tensor | None = None,
             generator: torch.Generator | None = None, forced: Tensor | None = None) -> RolloutResult:

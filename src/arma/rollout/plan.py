@@ -17,6 +17,7 @@ from torch import Tensor
 from arma.labels.meta_action import META_ACTION_NAMES
 from arma.models.meta_action import interval_injection
 from arma.rollout.meta_source import MetaSource
+from arma.utils.errors import UserError
 
 SOURCES = {"sampled": MetaSource.PREDICTED, "log": MetaSource.GIVEN, "foundation": MetaSource.NONE}
 INJECTION_KEYS = ("agent", "frame", "action", "frames")
@@ -53,7 +54,7 @@ def parse_action(value: str | int, key: str) -> int:
     name = str(value).lower()
     if name in META_ACTION_NAMES:
         return META_ACTION_NAMES.index(name)
-    raise ValueError(f"{key}={value!r}: unknown meta-action (one of {list(META_ACTION_NAMES)})")
+    raise UserError(f"{key}={value!r}: unknown meta-action (one of {list(META_ACTION_NAMES)})")
 
 
 def parse_injections(items: Sequence[Mapping[str, Any]], key: str = "inject") -> list[Injection]:
@@ -64,13 +65,13 @@ def parse_injections(items: Sequence[Mapping[str, Any]], key: str = "inject") ->
         unknown = sorted(set(item) - set(INJECTION_KEYS))
         missing = [k for k in INJECTION_KEYS if k not in item]
         if unknown or missing:
-            raise ValueError(f"{key}[{i}]: " + (f"unknown key {unknown[0]!r}" if unknown else f"missing {missing}")
-                             + f" (keys: {list(INJECTION_KEYS)})")
+            raise UserError(f"{key}[{i}]: " + (f"unknown key {unknown[0]!r}" if unknown else f"missing {missing}")
+                            + f" (keys: {list(INJECTION_KEYS)})")
         frames = item["frames"]
         if not isinstance(frames, int) or frames < 1:
-            raise ValueError(f"{key}[{i}].frames={frames!r}: must be a positive number of frames")
+            raise UserError(f"{key}[{i}].frames={frames!r}: must be a positive number of frames")
         if not isinstance(item["frame"], int):
-            raise ValueError(f"{key}[{i}].frame={item['frame']!r}: must be a frame index")
+            raise UserError(f"{key}[{i}].frame={item['frame']!r}: must be a frame index")
         out.append(Injection(agent=item["agent"], frame=item["frame"],
                              action=parse_action(item["action"], f"{key}[{i}].action"), frames=frames))
     return out
@@ -88,9 +89,9 @@ def resolve_agent(agent: str | int, ego_row: int, agent_id: Tensor, simulated: T
         matches = torch.nonzero(agent_id == int(agent[3:])).flatten()
         row = int(matches[0]) if len(matches) else -1
     else:
-        raise ValueError(f"{key}={agent!r}: name an agent as 'ego', a row number or 'id:<agent id>'")
+        raise UserError(f"{key}={agent!r}: name an agent as 'ego', a row number or 'id:<agent id>'")
     if not 0 <= row < simulated.shape[0] or not bool(simulated[row]):
-        raise ValueError(f"{key}={agent!r} is not a simulated agent of this scene; simulated rows: {listing}")
+        raise UserError(f"{key}={agent!r} is not a simulated agent of this scene; simulated rows: {listing}")
     return row
 
 
@@ -102,7 +103,7 @@ def build_plan(meta_action: Tensor, long_label: Tensor, simulated: Tensor, ego_i
     "interval" (the model's meta-action kind)."""
     for name, value in (("ego", ego), ("others", others)):
         if value not in SOURCES:
-            raise ValueError(f"{name}={value!r}: must be one of {list(SOURCES)}")
+            raise UserError(f"{name}={value!r}: must be one of {list(SOURCES)}")
     scenes, agents = simulated.shape
     frames = current + 1 + num_steps
     source = torch.full((scenes, agents), int(SOURCES[others]), dtype=torch.long)
@@ -111,12 +112,12 @@ def build_plan(meta_action: Tensor, long_label: Tensor, simulated: Tensor, ego_i
     forced = torch.full((scenes, agents, frames), -1, dtype=torch.long)
     for i, inj in enumerate(injections):
         if not current <= inj.frame < current + num_steps:
-            raise ValueError(f"inject[{i}].frame={inj.frame}: must lie in the generated future "
-                             f"[{current}, {current + num_steps - 1}] (frame {current} is the current one)")
+            raise UserError(f"inject[{i}].frame={inj.frame}: must lie in the generated future "
+                            f"[{current}, {current + num_steps - 1}] (frame {current} is the current one)")
         if horizon == "interval" and (inj.frame != current or inj.frames < num_steps):
-            raise ValueError(f"inject[{i}]: this model takes one meta-action for the whole future interval: inject "
-                             f"it at frame {current} (the current one) for frames >= {num_steps}, not frame="
-                             f"{inj.frame}, frames={inj.frames}")
+            raise UserError(f"inject[{i}]: this model takes one meta-action for the whole future interval: inject "
+                            f"it at frame {current} (the current one) for frames >= {num_steps}, not frame="
+                            f"{inj.frame}, frames={inj.frames}")
         for b in range(scenes):
             row = resolve_agent(inj.agent, int(ego_index[b]), agent_id[b], simulated[b], f"inject[{i}].agent")
             forced[b, row, inj.frame:inj.frame + inj.frames] = inj.action

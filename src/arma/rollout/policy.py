@@ -15,6 +15,7 @@ from arma.rollout.buffers import simulated_agents
 from arma.rollout.engine import RolloutConfig, RolloutEngine, RolloutResult, StepFn
 from arma.rollout.meta_source import MetaSource
 from arma.rollout.plan import MetaPlan
+from arma.utils.errors import UserError
 
 
 class Policy:
@@ -37,8 +38,8 @@ class Policy:
         takes_meta = self.nets.stage != "foundation"
         if not takes_meta and ((plan.source != MetaSource.NONE).any() or
                                (plan.forced is not None and (plan.forced >= 0).any())):
-            raise ValueError(f"{self.nets.path} is a foundation model: it takes no meta-actions (use ego=foundation, "
-                             "others=foundation and no inject)")
+            raise UserError(f"{self.nets.path} is a foundation model: it takes no meta-actions (use ego=foundation, "
+                            "others=foundation and no inject)")
         if self.engine is not None:
             return self.engine.run(batch, plan.meta, plan.source, generator, plan.forced)
         return self._run_regression(batch, plan, generator)
@@ -49,8 +50,8 @@ class Policy:
         assert model is not None
         current, steps, rollouts = cfg.current_index, cfg.num_steps, cfg.num_rollouts
         if steps != model.cfg.future_frames:
-            raise ValueError(f"rollout.num_steps={steps}: the regression model predicts model.future_frames="
-                             f"{model.cfg.future_frames} frames")
+            raise UserError(f"rollout.num_steps={steps}: the regression model predicts model.future_frames="
+                            f"{model.cfg.future_frames} frames")
         given = _regression_commands(plan, current)  # [B, N]
         with torch.inference_mode():
             future, commands = model.sample(batch, given, rollouts, current, generator,

@@ -13,6 +13,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from arma.utils.errors import UserError
+
 KEY_PREFIX = "sampling"
 
 
@@ -26,11 +28,11 @@ class SamplingConfig:
 
     def __post_init__(self) -> None:
         if self.temperature < 0:
-            raise ValueError(f"{KEY_PREFIX}.temperature={self.temperature}: must be >= 0")
+            raise UserError(f"{KEY_PREFIX}.temperature={self.temperature}: must be >= 0")
         if self.top_k < 0:
-            raise ValueError(f"{KEY_PREFIX}.top_k={self.top_k}: must be >= 0")
+            raise UserError(f"{KEY_PREFIX}.top_k={self.top_k}: must be >= 0")
         if not 0.0 < self.top_p <= 1.0:
-            raise ValueError(f"{KEY_PREFIX}.top_p={self.top_p}: must be in (0, 1]")
+            raise UserError(f"{KEY_PREFIX}.top_p={self.top_p}: must be in (0, 1]")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None) -> SamplingConfig:
@@ -38,7 +40,7 @@ class SamplingConfig:
         values = dict(values or {})
         unknown = sorted(set(values) - {"temperature", "top_k", "top_p"})
         if unknown:
-            raise ValueError(f"{KEY_PREFIX}.{unknown[0]}: unknown key")
+            raise UserError(f"{KEY_PREFIX}.{unknown[0]}: unknown key")
         return cls(**values)
 
 

@@ -15,6 +15,7 @@ from arma.preprocess.cache import prepared_cache
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset
 from arma.training.sampler import Bucketing, EpochShuffleSampler
+from arma.utils.errors import UserError
 
 SPLITS = ("train", "val", "test")
 log = logging.getLogger(__name__)
@@ -43,7 +44,7 @@ class ArmaDataModule(L.LightningDataModule):
                  shards: dict[str, int | None] | None = None):
         super().__init__()
         if isinstance(bucket_batches, bool) or not isinstance(bucket_batches, int) or bucket_batches < 0:
-            raise ValueError(f"loader.bucket_batches={bucket_batches!r}: must be an integer >= 0 (0 = off)")
+            raise UserError(f"loader.bucket_batches={bucket_batches!r}: must be an integer >= 0 (0 = off)")
         self.caches = caches
         self.batch_size = batch_size
         self.bucket_batches = bucket_batches

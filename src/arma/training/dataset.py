@@ -8,6 +8,7 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from arma.preprocess.cache import load_sample, sample_agents, sample_files
+from arma.utils.errors import MissingInputError
 
 
 def spread(count: int, limit: int | None) -> list[int]:
@@ -28,7 +29,7 @@ class CacheDataset(Dataset):
         self.num_shards = len({f.parent for f in files})  # shards present (a planned one may be missing)
         self.files = [files[i] for i in spread(len(files), limit)]
         if not self.files:
-            raise FileNotFoundError(f"{self.cache}: cache has no samples")
+            raise MissingInputError(f"{self.cache}: cache has no samples")
         self._agents: list[int] | None = None
 
     def __len__(self) -> int:

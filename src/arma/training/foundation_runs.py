@@ -12,6 +12,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from arma.models.config import LEGACY_DEFAULTS
+from arma.utils.errors import MissingInputError
 
 log = logging.getLogger(__name__)
 
@@ -23,7 +24,7 @@ FOUNDATION_KEYS = ("d_model", "num_heads", "position_head_ratio", "num_env_layer
 DROPPED_OVERRIDES = ("stage", "foundation_ckpt", "model.hist_ma", "stage.", "ckpt_path", "hydra.")
 
 
-class MissingFoundationError(FileNotFoundError):
+class MissingFoundationError(MissingInputError):
     """A staged run found no foundation checkpoint; the message holds the command that trains one."""
 
 

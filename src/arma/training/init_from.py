@@ -12,6 +12,7 @@ import torch
 from torch import Tensor, nn
 
 from arma.training.state_check import check_state_shapes
+from arma.utils.errors import MissingInputError, UserError
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +33,8 @@ def check_hist_ma(ours: Mapping[str, Any], checkpoint: Mapping[str, Any], state:
     theirs = checkpoint.get("hyper_parameters", {}).get("model", {}).get("hist_ma")
     mine = bool(ours.get("hist_ma", True))
     if has_predictor and theirs is not None and bool(theirs) != mine:
-        raise ValueError(f"model.hist_ma={str(mine).lower()}, but {source} was trained "
-                         f"with model.hist_ma={str(bool(theirs)).lower()}: set model.hist_ma to match")
+        raise UserError(f"model.hist_ma={str(mine).lower()}, but {source} was trained "
+                        f"with model.hist_ma={str(bool(theirs)).lower()}: set model.hist_ma to match")
 
 
 def initialise_from(module: nn.Module, path: str | Path, new_prefixes: Sequence[str],
@@ -44,12 +45,12 @@ def initialise_from(module: nn.Module, path: str | Path, new_prefixes: Sequence[
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"stage.init.ckpt={path}: no such checkpoint")
+        raise MissingInputError(f"stage.init.ckpt={path}: no such checkpoint")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
         state = checkpoint["state_dict"]
     except Exception as err:  # any unreadable file: name it
-        raise ValueError(f"stage.init.ckpt={path}: not a readable stage checkpoint ({type(err).__name__}: {err})") \
+        raise UserError(f"stage.init.ckpt={path}: not a readable stage checkpoint ({type(err).__name__}: {err})") \
             from None
     check_hist_ma(model_cfg, checkpoint, state, str(path))
     expected = module.state_dict()
@@ -70,7 +71,7 @@ def freeze_modules(module: nn.Module, names: Sequence[str]) -> list[nn.Module]:
             sub = module.get_submodule(name)
         except AttributeError:
             known = sorted(n for n, _ in module.named_children())
-            raise ValueError(f"stage.freeze: {name!r} is not a submodule of this stage (known: {known})") from None
+            raise UserError(f"stage.freeze: {name!r} is not a submodule of this stage (known: {known})") from None
         sub.requires_grad_(False)
         frozen.append(sub)
     return frozen

@@ -20,6 +20,7 @@ from arma.training.callbacks import read_metrics
 from arma.training.datamodule import ArmaDataModule, split_caches, split_shards
 from arma.training.foundation_runs import resolve_foundation
 from arma.training.stages.base import StageBase
+from arma.utils.errors import MissingInputError, UserError
 
 log = logging.getLogger(__name__)
 
@@ -35,8 +36,8 @@ def resolved_model_config(cfg: DictConfig) -> dict[str, Any]:
                "yaw_bins": (vocab.yaw_bins.tolist(), "the token vocabulary's yaw-rate bins {}")}
     for key, (value, source) in derived.items():
         if model.get(key) not in (None, value):
-            raise ValueError(f"model.{key}={model[key]} does not match {source.format(value)}; "
-                             f"leave model.{key}=null")
+            raise UserError(f"model.{key}={model[key]} does not match {source.format(value)}; "
+                            f"leave model.{key}=null")
         model[key] = value
     model_config(model)
     return model
@@ -81,12 +82,12 @@ def resume_path(cfg: DictConfig) -> str | None:
     path = cfg.get("ckpt_path")
     if path != "last":
         if path and not Path(path).is_file():
-            raise FileNotFoundError(f"ckpt_path={path}: no such checkpoint")
+            raise MissingInputError(f"ckpt_path={path}: no such checkpoint")
         return path
     folder = Path(cfg.paths.output_dir) / "checkpoints"
     found = sorted(folder.glob("last*.ckpt"), key=lambda p: p.stat().st_mtime)
     if not found:
-        raise FileNotFoundError(f"ckpt_path=last: no last*.ckpt in {folder} to resume from; pass "
+        raise MissingInputError(f"ckpt_path=last: no last*.ckpt in {folder} to resume from; pass "
                                 "hydra.run.dir=<the run's directory>, or drop ckpt_path to start afresh")
     log.info("resuming from %s", found[-1])
     return str(found[-1])

@@ -12,6 +12,8 @@ import math
 from torch.optim import Optimizer
 from torch.optim.lr_scheduler import LambdaLR
 
+from arma.utils.errors import UserError
+
 
 def warmup_cosine_factor(step: int, total_steps: int, warmup_steps: int, final_ratio: float,
                          hold_ratio: float = 0.0) -> float:
@@ -29,13 +31,13 @@ def warmup_cosine(optimizer: Optimizer, total_steps: int | None = None, warmup_s
                   final_ratio: float = 0.1, hold_ratio: float = 0.0) -> LambdaLR:
     """Step-wise warm-up + hold + cosine schedule (``stage.scheduler_interval=step``) over ``total_steps`` steps."""
     if total_steps is None or total_steps < 1:
-        raise ValueError(f"stage.scheduler.total_steps={total_steps!r}: must be a positive number of optimizer steps "
-                         "(null takes the run's trainer.max_steps, or max_epochs × batches per epoch)")
+        raise UserError(f"stage.scheduler.total_steps={total_steps!r}: must be a positive number of optimizer steps "
+                        "(null takes the run's trainer.max_steps, or max_epochs × batches per epoch)")
     if not 0 <= warmup_steps < total_steps:
-        raise ValueError(f"stage.scheduler.warmup_steps={warmup_steps!r}: must be in [0, total_steps={total_steps})")
+        raise UserError(f"stage.scheduler.warmup_steps={warmup_steps!r}: must be in [0, total_steps={total_steps})")
     if not 0.0 <= hold_ratio < 1.0:
-        raise ValueError(f"stage.scheduler.hold_ratio={hold_ratio!r}: must be in [0, 1)")
+        raise UserError(f"stage.scheduler.hold_ratio={hold_ratio!r}: must be in [0, 1)")
     if not 0.0 <= final_ratio <= 1.0:
-        raise ValueError(f"stage.scheduler.final_ratio={final_ratio!r}: must be in [0, 1]")
+        raise UserError(f"stage.scheduler.final_ratio={final_ratio!r}: must be in [0, 1]")
     return LambdaLR(optimizer,
                     lambda step: warmup_cosine_factor(step, total_steps, warmup_steps, final_ratio, hold_ratio))

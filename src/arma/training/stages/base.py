@@ -20,6 +20,7 @@ from arma.training.collate import TrainBatch
 from arma.training.init_from import InitReport, check_hist_ma, freeze_modules, initialise_from
 from arma.training.metrics import StageMetrics, StepOutput, topk_accuracy
 from arma.training.state_check import check_state_shapes
+from arma.utils.errors import UserError
 
 EVAL_SPLITS = ("val", "test")
 
@@ -40,7 +41,7 @@ class StageBase(L.LightningModule):
             raise ModelConfigError(f"model.kind={self.cfg.kind!r}: stage={name or type(self).__name__} needs "
                                    f"model.kind={self.kind!r} (model={self.kind})")
         if scheduler_interval not in ("step", "epoch"):
-            raise ValueError(f"stage.scheduler_interval={scheduler_interval!r}: must be 'step' or 'epoch'")
+            raise UserError(f"stage.scheduler_interval={scheduler_interval!r}: must be 'step' or 'epoch'")
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.scheduler_interval = scheduler_interval
         self.init_cfg = dict(init or {})

@@ -30,6 +30,7 @@ from arma.training.collate import TrainBatch
 from arma.training.metrics import StepOutput, masked_cross_entropy
 from arma.training.stages.base import StageBase
 from arma.training.stages.foundation import token_target
+from arma.utils.errors import UserError
 
 CONTROL_WINDOW = 10  # frames (±1 s) around a maneuver's start for the onset part of the control signal
 
@@ -72,7 +73,7 @@ class MetaStage(StageBase):
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "") -> None:
         if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
-            raise ValueError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
+            raise UserError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
         self.action_loss_weight = float(action_loss_weight)
         super().__init__(model, optimizer, scheduler, scheduler_interval, init, freeze, name)
 
