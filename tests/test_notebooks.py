@@ -20,22 +20,13 @@ from nbclient import NotebookClient
 from nbformat.v4 import new_code_cell
 
 from arma.data.scene import Scene
+from arma.evaluation.figure_rollouts import SUMO_MANEUVERS, Artefacts, decision_following, rollout_scene
 from arma.evaluation.generate import scene_file
 from arma.labels.meta_action import MetaAction
 from arma.models.checkpoint import load_trained
 from arma.preprocess.cache import load_sample, sample_files
 from arma.training.collate import collate_samples
-from arma.viz.figure_data import (
-    MODEL_KINDS,
-    SUMO_MANEUVERS,
-    Artefacts,
-    Case,
-    DecisionPanel,
-    Missing,
-    SceneRollouts,
-    decision_following,
-    rollout_scene,
-)
+from arma.viz.figure_data import MODEL_KINDS, Case, DecisionPanel, Missing, SceneRollouts
 from arma.viz.figures import plot_closed_loop, plot_decision_following, plot_intent
 
 pytestmark = pytest.mark.slow

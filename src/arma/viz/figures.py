@@ -1,7 +1,8 @@
-"""The paper's rollout figures from :mod:`arma.viz.figure_data`: decision following per model kind (Fig. 3),
-closed-loop rollouts coloured frame by frame by meta-action (Fig. 5), and per-frame meta-action probabilities with
-the acceleration and yaw-rate distributions beside the BEV (Figs. 7–10). Each function returns the figure; a model
-kind whose checkpoint is missing gets an empty panel that says so in its title."""
+"""The paper's rollout figures, drawn from the arrays of :mod:`arma.viz.figure_data` (scenes and rollouts only,
+no model): decision following per model kind (Fig. 3), closed-loop rollouts coloured frame by frame by meta-action
+(Fig. 5), and per-frame meta-action probabilities with the acceleration and yaw-rate distributions beside the BEV
+(Figs. 7–10). Each function returns the figure; a model kind whose checkpoint is missing gets an empty panel that
+says so in its title."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from arma.data.scene import Scene  # noqa: E402
-from arma.evaluation.poses import R_THETA, R_V, scene_with_future  # noqa: E402
 from arma.labels.meta_action import META_ACTION_NAMES  # noqa: E402
 from arma.viz.figure_data import Case, DecisionPanel, IntentTrace, Missing, SceneRollouts, intent_trace  # noqa: E402
 from arma.viz.render import draw_agents, draw_map, draw_signals  # noqa: E402
@@ -33,18 +33,9 @@ def short_name(action: int) -> str:
 
 
 def scene_at(rollouts: SceneRollouts, rollout: int, frame: int) -> Scene:
-    """``rollouts.scene`` with rollout ``rollout``'s simulated agents on their generated futures, every track cut
-    after ``frame`` (scene agents outside the rollout end at the current frame)."""
-    arrays, t, steps = rollouts.arrays, rollouts.current, rollouts.num_steps
-    sim = arrays["simulated"]  # [N]
-    future = arrays["states"][rollout, sim, t + 1:t + 1 + steps]  # [A, S, 4]
-    rows = arrays["agent_index"][sim]
-    rolled = scene_with_future(rollouts.scene, rows, future[..., :R_THETA + 1], future[..., R_V])
-    frames = np.arange(rolled.num_steps)
-    valid = rolled.agent_valid & (frames <= frame)[None]  # [N_scene, T]
-    others = np.ones(rolled.num_agents, bool)
-    others[rows] = False
-    valid[others, t + 1:] = False
+    """Rollout ``rollout``'s scene (its agents on their generated futures) with every track cut after ``frame``."""
+    rolled = rollouts.rolled[rollout]
+    valid = rolled.agent_valid & (np.arange(rolled.num_steps) <= frame)[None]  # [N_scene, T]
     return dataclasses.replace(rolled, agent_valid=valid)
 
 
