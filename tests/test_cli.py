@@ -11,6 +11,7 @@ from helpers import ROOT, clean_env
 from hydra.utils import instantiate
 
 from arma.config import ConfigError
+from arma.experiments.runs import ChildUserError, RunConflictError, run_always
 from arma.models.checkpoint import CheckpointError
 from arma.models.config import ModelConfigError
 from arma.models.fast import SpeedConfigError
@@ -84,7 +85,7 @@ def test_a_user_error_inside_an_instantiated_target_is_one_line(capsys: pytest.C
 
 
 @pytest.mark.parametrize("error", [ConfigError, ModelConfigError, SpeedConfigError, CheckpointError,
-                                   MissingFoundationError, MissingInputError])
+                                   MissingFoundationError, MissingInputError, RunConflictError, ChildUserError])
 def test_every_user_error_type_is_one_type(error: type[Exception]) -> None:
     assert issubclass(error, UserError) and issubclass(error, ValueError)
 
@@ -96,3 +97,15 @@ def test_a_missing_input_is_still_a_file_not_found(capsys: pytest.CaptureFixture
         raise MissingInputError("eval.list=x.json: no such benchmark list")
     assert capsys.readouterr().err == "error: eval.list=x.json: no such benchmark list\n"
     assert issubclass(MissingInputError, FileNotFoundError)
+
+
+def test_a_child_entry_point_ending_on_a_user_error_is_the_users(tmp_path: Path) -> None:
+    """The chain (pipeline.py) runs entry points in subprocesses: one that exits 2 has printed its one line, so the
+    chain ends on a user error too; any other failure stays a bug."""
+    for name, code in (("user.py", EXIT_USER_ERROR), ("bug.py", 1)):
+        (tmp_path / name).write_text(f"raise SystemExit({code})\n")
+    with pytest.raises(ChildUserError, match=r"user.py failed \(exit 2\)"):
+        run_always("user.py", (), tmp_path)
+    with pytest.raises(RuntimeError, match=r"bug.py failed \(exit 1\)") as bug:
+        run_always("bug.py", (), tmp_path)
+    assert not isinstance(bug.value, UserError)

@@ -21,14 +21,25 @@ from pathlib import Path
 from typing import Any
 
 from arma.utils.atomic import write_json_atomic
+from arma.utils.cli import EXIT_USER_ERROR
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
 STAMP = "pipeline_job.json"
 
 
-class RunConflictError(RuntimeError):
+class RunConflictError(UserError, RuntimeError):
     """A run directory holds a run of other overrides."""
+
+
+class ChildUserError(UserError, RuntimeError):
+    """An entry point run by the chain ended on a user error (exit 2, its one-line message printed above)."""
+
+
+def failed(message: str, returncode: int) -> RuntimeError:
+    """The error of a child entry point that exited ``returncode``: the user's when it answered a user error."""
+    return ChildUserError(message) if returncode == EXIT_USER_ERROR else RuntimeError(message)
 
 
 @dataclass(frozen=True)
@@ -106,8 +117,8 @@ def ensure(job: Job, scripts: Path, dry_run: bool = False) -> str:
         log.info("%s: %s", "resuming" if resume else "running", " ".join(command))
         done = subprocess.run(command, cwd=scripts)
         if done.returncode != 0:
-            raise RuntimeError(f"{job.script} failed (exit {done.returncode}) for {job.run_dir}: "
-                               f"{' '.join(command)}")
+            raise failed(f"{job.script} failed (exit {done.returncode}) for {job.run_dir}: {' '.join(command)}",
+                         done.returncode)
         if not is_finished(job):
             raise RuntimeError(f"{job.script} exited 0 but {job.run_dir}/metrics.json is missing or has no "
                                f"{job.finished_key!r} section")
@@ -123,4 +134,4 @@ def run_always(script: str, overrides: Sequence[str], scripts: Path, dry_run: bo
     log.info("running: %s", " ".join(command))
     done = subprocess.run(command, cwd=scripts)
     if done.returncode != 0:
-        raise RuntimeError(f"{script} failed (exit {done.returncode}): {' '.join(command)}")
+        raise failed(f"{script} failed (exit {done.returncode}): {' '.join(command)}", done.returncode)
