@@ -15,6 +15,7 @@ import numpy as np
 
 from arma.data.scene import HEADING, VX, VY, X, Y
 from arma.labels.runs import find_runs, paint, run_bounds
+from arma.utils.errors import UserError
 
 CURVATURE_SOURCES = ("heading", "position")
 
@@ -97,7 +98,7 @@ def kinematics(state: np.ndarray, valid: np.ndarray, dt: float, half: int, trust
     linear (SUMO moves the front bumper along polyline lane shapes).
     """
     if curvature_from not in CURVATURE_SOURCES:
-        raise ValueError(f"labels.curvature_from={curvature_from!r}, expected one of {CURVATURE_SOURCES}")
+        raise UserError(f"labels.curvature_from={curvature_from!r}, expected one of {CURVATURE_SOURCES}")
     n, t = valid.shape
     xy = state[..., [X, Y]].astype(np.float64)  # [N, T, 2]
     raw = state[..., HEADING].astype(np.float64)

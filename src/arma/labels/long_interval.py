@@ -18,6 +18,7 @@ import numpy as np
 from arma.labels.config import LabelConfig, LongIntervalConfig, label_config
 from arma.labels.meta_action import NUM_META_ACTIONS, MetaAction
 from arma.labels.runs import find_runs
+from arma.utils.errors import UserError
 
 RULES = ("first_maneuver", "majority")
 
@@ -27,10 +28,10 @@ def long_interval_labels(frame_labels: np.ndarray,
     """Per-agent labels int8 [N] from frame-level labels int8 [N, T]."""
     li: LongIntervalConfig = label_config(cfg).long_interval
     if li.rule not in RULES:
-        raise ValueError(f"labels.long_interval.rule={li.rule!r}, expected one of {RULES}")
+        raise UserError(f"labels.long_interval.rule={li.rule!r}, expected one of {RULES}")
     n, t = frame_labels.shape
     if not 0 <= li.start <= li.end < t:
-        raise ValueError(f"labels.long_interval start={li.start}, end={li.end} outside the {t} frames")
+        raise UserError(f"labels.long_interval start={li.start}, end={li.end} outside the {t} frames")
     window = frame_labels[:, li.start:li.end + 1]  # [N, W]
     counts = np.stack([(window == c).sum(axis=1) for c in range(NUM_META_ACTIONS)], axis=1)  # [N, C]
     judged = counts.sum(axis=1)  # [N]

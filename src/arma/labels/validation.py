@@ -46,6 +46,7 @@ from arma.labels.config import LabelConfig, label_config
 from arma.labels.labeler import BAD_INPUT_KEYS, judged_frames, label_scene
 from arma.labels.meta_action import META_ACTION_NAMES, NUM_META_ACTIONS, MetaAction
 from arma.labels.runs import Runs, bridge, find_runs, paint, run_bounds
+from arma.utils.errors import UserError
 
 GT_KEYS = ("sumo_lane_id", "sumo_lc_event", "sumo_lc_maneuver", "sumo_conn_dir")
 CONN_STRAIGHT, CONN_LEFT, CONN_RIGHT, CONN_TURNAROUND, CONN_PARTIAL_LEFT, CONN_PARTIAL_RIGHT = 1, 2, 3, 4, 5, 6
@@ -56,8 +57,8 @@ def ground_truth_labels(scene: Scene, cfg: LabelConfig | Mapping[str, Any] | Non
     """GT frame classes int8 [N, T] from ``scene.extras`` (see module docstring)."""
     val = label_config(cfg).validation
     if val.gt_partial_turn not in PARTIAL_TURN_RULES:
-        raise ValueError(f"labels.validation.gt_partial_turn={val.gt_partial_turn!r}, "
-                         f"expected one of {PARTIAL_TURN_RULES}")
+        raise UserError(f"labels.validation.gt_partial_turn={val.gt_partial_turn!r}, "
+                        f"expected one of {PARTIAL_TURN_RULES}")
     missing = [k for k in ("sumo_conn_dir",) if k not in scene.extras]
     if missing or not ("sumo_lc_maneuver" in scene.extras or "sumo_lc_event" in scene.extras):
         raise KeyError(f"scene {scene.scenario_id!r}: extras lack SUMO ground truth "
