@@ -29,6 +29,7 @@ from arma.labels.meta_action import META_ACTION_NAMES, MetaAction
 from arma.models.checkpoint import TrainedNetworks, load_trained
 from arma.models.fast import configure_speed
 from arma.preprocess.cache import load_sample, prepared_cache, sample_files
+from arma.preprocess.versions import data_versions, version_mismatch
 from arma.rollout import RolloutConfig, RolloutResult, SamplingConfig, StepFn, ctra_step_fn
 from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import SOURCES, Injection, MetaPlan, build_plan, parse_injections
@@ -221,6 +222,16 @@ def warn_other_data(cfg: DictConfig, ckpt: Path) -> None:
         log.warning("ckpt was trained on data=%s, generating on data=%s", trained_on, cfg.data.name)
 
 
+def warn_release_versions(cfg: DictConfig, nets: TrainedNetworks) -> list[str]:
+    """Log (and return) where the data a release checkpoint was trained on differs from the prepared data."""
+    if not nets.trained_on:
+        return []
+    differ = version_mismatch(nets.trained_on, data_versions(cfg))
+    if differ:
+        log.warning("ckpt=%s was trained on other data than the prepared data: %s", nets.path, "; ".join(differ))
+    return differ
+
+
 def make_plan(batch: TrainBatch, agent_id: np.ndarray, options: GenerateOptions, sources: tuple[str, str],
               horizon: str) -> MetaPlan:
     """The meta-action plan of one scene (wrong agents or frames fail naming inject[i].*). agent_id [N]."""
@@ -359,6 +370,7 @@ def run_generate(cfg: DictConfig) -> GenerateOutput:
     batch = collate_samples([sample])
     warn_other_data(cfg, options.ckpt)
     nets = load_trained(options.ckpt, options.device)
+    warn_release_versions(cfg, nets)
     sources = meta_sources(nets, options)
     check_frames(nets, options.num_steps, batch.current_index)
     policy = Policy(nets, step_function(cfg, nets), RolloutConfig(

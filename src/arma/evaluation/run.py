@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from arma.evaluation.config import EvalConfig, eval_config
 from arma.evaluation.decision import DecisionTask
 from arma.evaluation.decision_list import build_list, write_list
-from arma.evaluation.generate import step_function, warn_other_data
+from arma.evaluation.generate import step_function, warn_other_data, warn_release_versions
 from arma.evaluation.intent import IntentTask
 from arma.evaluation.judge import Bounds
 from arma.evaluation.module import EvalModule
@@ -47,6 +47,7 @@ def _context(cfg: DictConfig, ecfg: EvalConfig, out: Path) -> TaskContext:
     if replay not in REPLAYS:
         warn_other_data(cfg, Path(str(cfg.ckpt)))
         nets = load_trained(Path(str(cfg.ckpt)))
+        warn_release_versions(cfg, nets)
     tokens = tokens_config(cfg.tokens)
     return TaskContext(cfg=ecfg, nets=nets, step_fn=None if nets is None else step_function(cfg, nets),
                        label_cfg=OmegaConf.to_container(cfg.labels, resolve=True), seed=int(cfg.seed),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +29,9 @@ _BUILDERS: dict[str, type[nn.Module]] = {"foundation": FoundationModel, "predict
                                          "injector": MetaActionInjector, "regression": RegressionModel}
 
 
+RELEASE_KEY = "arma_release"  # a release checkpoint's record of the data it was trained on (training.release)
+
+
 class CheckpointError(UserError):
     """A checkpoint that cannot be loaded as a trained stage; the message names the file and the key."""
 
@@ -43,6 +48,7 @@ class TrainedNetworks:
     injector: MetaActionInjector | None = None
     regression: RegressionModel | None = None
     init_checkpoint: str | None = None  # the foundation a staged run started from
+    trained_on: dict[str, Any] | None = None  # a release checkpoint's data versions (preprocess.versions)
 
     @property
     def meta_horizon(self) -> str | None:
@@ -54,13 +60,29 @@ def _split_state(state: dict[str, Tensor], prefix: str) -> dict[str, Tensor]:
     return {k[len(prefix) + 1:]: v for k, v in state.items() if k.startswith(prefix + ".")}
 
 
+def resolve_checkpoint(path: Path) -> Path:
+    """``path``, or ``path.ckpt`` for a name without the suffix (``ckpt=release/meta``); a missing file fails, and
+    one in a folder of released models lists the names it holds."""
+    if not path.is_file() and not path.suffix and path.with_suffix(".ckpt").is_file():
+        return path.with_suffix(".ckpt")
+    if path.is_file():
+        return path
+    names = sorted(p.stem for p in path.parent.glob("*.ckpt")) if path.parent.name == "release" else []
+    known = f"; {path.parent} holds: {', '.join(names)}" if names else ""
+    raise CheckpointError(f"ckpt={path}: no such checkpoint{known}")
+
+
 def load_trained(path: str | Path, map_location: str | torch.device = "cpu") -> TrainedNetworks:
     """Rebuild the networks of a stage checkpoint (``<run>/checkpoints/*.ckpt``), load them strictly, in eval mode
     on ``map_location``."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"ckpt={path}: no such checkpoint")
-    checkpoint: dict[str, Any] = torch.load(path, map_location=map_location, weights_only=False)
+    path = resolve_checkpoint(Path(path))
+    try:
+        checkpoint: dict[str, Any] = torch.load(path, map_location=map_location, weights_only=False)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile) as err:
+        raise CheckpointError(f"ckpt={path}: not a readable checkpoint (truncated or another kind of file: "
+                              f"{type(err).__name__}: {err})") from None
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise CheckpointError(f"ckpt={path}: not a checkpoint of arma's train.py (no state_dict)")
     hparams = checkpoint.get("hyper_parameters", {})
     stage = hparams.get("name") or "foundation"
     if stage not in STAGE_NETWORKS:
@@ -70,7 +92,8 @@ def load_trained(path: str | Path, map_location: str | torch.device = "cpu") -> 
         raise CheckpointError(f"{path}: no hyper_parameters.model (not a checkpoint of arma's train.py)")
     cfg = model_config({**LEGACY_DEFAULTS, **hparams["model"]})
     state = checkpoint["state_dict"]
-    nets = TrainedNetworks(path=path, stage=stage, cfg=cfg, init_checkpoint=(hparams.get("init") or {}).get("ckpt"))
+    nets = TrainedNetworks(path=path, stage=stage, cfg=cfg, init_checkpoint=(hparams.get("init") or {}).get("ckpt"),
+                           trained_on=checkpoint.get(RELEASE_KEY))
     for name in STAGE_NETWORKS[stage][0]:
         module = _BUILDERS[name](cfg)
         try:
