@@ -5,6 +5,7 @@ dashed), with a legend of the meta-action colours."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,18 +105,14 @@ def square_view(ax: plt.Axes, points: np.ndarray, margin: float) -> None:
     ax.set_aspect("equal")
 
 
-def render_rollouts(scene: Scene, states: np.ndarray, valid: np.ndarray, meta_actions: np.ndarray,
-                    injected: np.ndarray, agent_index: np.ndarray, current: int, out: str | Path, title: str = "",
-                    margin: float = 15.0) -> Path:
-    """Draw R rollouts of the sample's agents over ``scene``; returns the PNG path.
-
-    states [R, N, T, 4], valid [R, N, T], meta_actions [R, N, S], injected [N, S] bool, agent_index [N]
-    (the scene row of each rollout agent row)."""
+def draw_rollouts(ax: plt.Axes, scene: Scene, states: np.ndarray, valid: np.ndarray, meta_actions: np.ndarray,
+                  injected: np.ndarray, agent_index: np.ndarray, current: int, title: str = "",
+                  margin: float = 15.0) -> None:
+    """Draw R rollouts of the sample's agents over ``scene`` into ``ax`` (arrays as :func:`render_rollouts`)."""
     runs = rollout_runs(states, valid, meta_actions, injected, current)
     past = np.arange(scene.num_steps) <= current
     history = dataclasses.replace(scene, agent_valid=scene.agent_valid & past)  # logged tracks up to now
     rows = agent_index[valid[0, :, current]]
-    fig, ax = plt.subplots(figsize=(8, 7), dpi=130)
     draw_map(ax, scene)
     draw_signals(ax, scene, current)
     draw_agents(ax, history, current)
@@ -124,4 +121,27 @@ def render_rollouts(scene: Scene, states: np.ndarray, valid: np.ndarray, meta_ac
     _frame(ax, runs, scene.agent_state[rows, current, X:Y + 1], margin)
     ax.set_title(title or f"{scene.scenario_id}: {states.shape[0]} rollouts", fontsize=8)
     ax.tick_params(labelsize=6)
+
+
+def render_rollouts(scene: Scene, states: np.ndarray, valid: np.ndarray, meta_actions: np.ndarray,
+                    injected: np.ndarray, agent_index: np.ndarray, current: int, out: str | Path, title: str = "",
+                    margin: float = 15.0) -> Path:
+    """Draw R rollouts of the sample's agents over ``scene``; returns the PNG path.
+
+    states [R, N, T, 4], valid [R, N, T], meta_actions [R, N, S], injected [N, S] bool, agent_index [N]
+    (the scene row of each rollout agent row)."""
+    fig, ax = plt.subplots(figsize=(8, 7), dpi=130)
+    draw_rollouts(ax, scene, states, valid, meta_actions, injected, agent_index, current, title, margin)
+    return save_figure(fig, out)
+
+
+def render_rollout_pair(scene: Scene, runs: Mapping[str, Mapping[str, np.ndarray]], current: int, out: str | Path,
+                        margin: float = 15.0) -> Path:
+    """Side-by-side panels of the same scene's rollouts, one per run (e.g. the target injected, and the same seed
+    without it); each run holds generate.py's arrays (states, valid, meta_actions, injected_action,
+    agent_index)."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(7 * len(runs), 6.5), dpi=110, squeeze=False)
+    for ax, (title, arrays) in zip(axes[0], runs.items(), strict=True):
+        draw_rollouts(ax, scene, arrays["states"], arrays["valid"], arrays["meta_actions"],
+                      arrays["injected_action"] >= 0, arrays["agent_index"], current, title, margin)
     return save_figure(fig, out)
