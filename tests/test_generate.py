@@ -111,7 +111,7 @@ def test_foundation_checkpoint_generates_without_meta_actions_and_refuses_inject
     _check_png(out / "rollouts.png")
     proc = _generate(sumo_tiny_root, checkpoints["foundation"], tmp_path / "refused", "scene=val/0", _inject(),
                      check=False)
-    assert _error(proc).startswith("ValueError: inject: ") and "foundation checkpoint" in _error(proc)
+    assert _error(proc).startswith("arma.utils.errors.UserError: inject: ") and "foundation checkpoint" in _error(proc)
     assert not (tmp_path / "refused" / "rollouts.npz").exists()
 
 
