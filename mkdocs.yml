@@ -23,6 +23,7 @@ nav:
   - Training: training.md
   - Controllable generation: generation.md
   - Evaluation: evaluation.md
+  - Released models: release.md
   - Reproducing the paper: reproducing.md
   - Benchmarks: benchmarks.md
   - Results: results.md
