@@ -310,8 +310,9 @@ def test_every_run_of_a_profile_composes_and_validates(name: str, tmp_path: Path
     variants = profile.variants(variants)
     raw = ("data.raw_dir=/womd",) if profile.data == "womd" else ()  # the one `???` key of a data group
     check_config(_compose("prepare", tmp_path, *profile.prepare, *raw), "prepare")
-    jobs = [train_job(tmp_path, profile, v, 1, ()) for v in variants.values()]
-    jobs += [eval_job(tmp_path, profile, task, v, 1, ()) for task in EVAL_TASKS for v in variants]
+    trained = [v for v in variants.values() if v.replay is None]  # a replay variant trains nothing
+    jobs = [train_job(tmp_path, profile, v, 1, ()) for v in trained]
+    jobs += [eval_job(tmp_path, profile, task, v, 1, ()) for task in EVAL_TASKS for v in variants.values()]
     for job in jobs:
         check_config(_compose(Path(job.script).stem, tmp_path, *job.overrides, *raw), Path(job.script).stem)
-    assert len(jobs) == len(variants) * (1 + len(EVAL_TASKS))
+    assert len(jobs) == len(trained) + len(variants) * len(EVAL_TASKS) and len(trained) < len(variants)

@@ -8,5 +8,5 @@ hydra:
   sweeper:
     params:
       variant: log,momentum,constant_velocity,foundation,meta
-      seed: 0
+      seed: "0"
 evals: [decision]

@@ -36,23 +36,35 @@ VIEWER_DIR = "viewers"  # eval.viewer_scenes: <run>/viewers/<scenario id>.html
 COUNTERFACTUAL = "counterfactual"  # item part prefix: counterfactual/<class>
 
 
-def counterfactual_items(cache: Path, ecfg: EvalConfig, logged: Sequence[EvalItem]) -> list[EvalItem]:
-    """The counterfactual targets of the listed scenes among ``logged``, one item each."""
-    chosen = {item.scenario_id: item for item in logged}
-    return [EvalItem(chosen[c.scenario_id].sample_path, c.scenario_id, cf.target,
-                     f"{COUNTERFACTUAL}/{META_ACTION_NAMES[cf.target]}")
-            for c in read_list(Path(str(ecfg.list))) if c.scenario_id in chosen for cf in c.counterfactuals]
+CACHED_BATCHES = 8  # rollouts kept per batch of scenes, for the items of the same scenes that follow
+
+
+def with_counterfactuals(ecfg: EvalConfig, logged: Sequence[EvalItem]) -> list[EvalItem]:
+    """``logged``, each scene's item followed by one item per counterfactual target the list gives it (so the items
+    of one scene are neighbours and share its no-injection rollout)."""
+    counterfactuals = {c.scenario_id: c.counterfactuals for c in read_list(Path(str(ecfg.list)))}
+    return [x for item in logged for x in (item, *(
+        EvalItem(item.sample_path, item.scenario_id, cf.target, f"{COUNTERFACTUAL}/{META_ACTION_NAMES[cf.target]}")
+        for cf in counterfactuals.get(item.scenario_id, ())))]
+
+
+def _remember(cache: dict[tuple[str, ...], Any], key: tuple[str, ...], value: Any) -> None:
+    """Keep ``value`` under ``key``, dropping the oldest entries beyond :data:`CACHED_BATCHES`."""
+    cache[key] = value
+    while len(cache) > CACHED_BATCHES:
+        cache.pop(next(iter(cache)))
 
 
 class DecisionTask(EvalTask):
     def __init__(self, ctx: TaskContext, items: Sequence[EvalItem]) -> None:
         super().__init__(ctx, items)
         self._free: dict[tuple[str, ...], list[np.ndarray]] = {}  # batch's scenario ids -> per scene labels [R, S]
+        self._plain: dict[tuple[str, ...], RolloutResult] = {}  # the same, rollouts of a model without control input
 
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
         logged = benchmark_items(cache, ecfg)
-        return logged + (counterfactual_items(cache, ecfg, logged) if ecfg.counterfactuals else [])
+        return with_counterfactuals(ecfg, logged) if ecfg.counterfactuals else logged
 
     def metric(self) -> DecisionFollowing:
         return DecisionFollowing()
@@ -71,11 +83,21 @@ class DecisionTask(EvalTask):
         key = tuple(item.scenario_id for item in batch.items)
         if key not in self._free:
             free = self.futures(batch, "sampled", None, device)
-            self._free[key] = [self.judge(free, batch, b).labels for b in range(len(batch.items))]
+            _remember(self._free, key, [self.judge(free, batch, b).labels for b in range(len(batch.items))])
         return self._free[key]
 
+    def injected_futures(self, batch: EvalBatch, device: torch.device) -> RolloutResult:
+        """The batch's samples with each item's target injected; a model without control input draws the same
+        samples whatever the target, so its rollouts are kept per batch of scenes."""
+        if self.takes_injection():
+            return self.futures(batch, "sampled", [item.target for item in batch.items], device)
+        key = tuple(item.scenario_id for item in batch.items)
+        if key not in self._plain:
+            _remember(self._plain, key, self.futures(batch, "sampled", None, device))
+        return self._plain[key]
+
     def evaluate(self, batch: EvalBatch, device: torch.device) -> list[dict[str, Any]]:
-        result = self.futures(batch, "sampled", [item.target for item in batch.items], device)
+        result = self.injected_futures(batch, device)
         free = self.free_labels(batch, device)
         records = []
         for b, item in enumerate(batch.items):
