@@ -435,3 +435,19 @@ def test_checkpoint_saved_before_prev_token_loads_without_it(tmp_path: Path) -> 
     assert not nets.cfg.leader_features
     with torch.no_grad():
         torch.testing.assert_close(nets.foundation(batch), model(batch), atol=0, rtol=0)
+
+
+def test_nearest_map_tokens_break_ties_by_token_order() -> None:
+    """Map tokens at exactly the same distance are taken in token order, however far the map is padded (topk alone
+    picks among ties by the padded size, so a padded batch read other tokens than the scene alone)."""
+    from arma.models.fusion import nearest_map_tokens
+
+    agent = torch.zeros(1, 1, 3)
+    xy = torch.tensor([(5.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (3.0, 3.0)])  # 1-4 tie at 1 m
+    for pad in (0, 1, 7, 90, 300):
+        pose = torch.zeros(1, len(xy) + pad, 3)
+        pose[0, :len(xy), :2] = xy
+        keys = torch.arange(len(xy) + pad)[None] < len(xy)
+        for count, expected in ((2, [1, 2]), (3, [1, 2, 3]), (5, [1, 2, 3, 4, 5])):
+            index, real = nearest_map_tokens(agent, pose, keys, count)
+            assert index[0, 0].tolist() == expected and real.all(), (pad, count)

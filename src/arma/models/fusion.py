@@ -127,6 +127,9 @@ class EnvironmentFusion(nn.Module):
         return h.unflatten(0, (batch, frames)).transpose(1, 2)
 
 
+TIE_BREAK = 1e-12  # m², per map token index: orders tokens at exactly the same distance (nearest_map_tokens)
+
+
 def gather_rows(source: Tensor, index: Tensor) -> Tensor:
     """source [M, K, C], index [M, Q, k] (long, into K) -> [M, Q, k, C]."""
     rows, width = source.shape[-2:]
@@ -140,11 +143,15 @@ def nearest_map_tokens(agent_pose: Tensor, map_pose: Tensor, map_keys: Tensor,
 
     agent_pose [M, N, 3], map_pose [M, K, 3], map_keys [M, K] bool -> index [M, N, k] long into K and mask
     [M, N, k] bool, k = min(count, K); where fewer than k tokens are real the extra slots are masked.
-    Distances are SE(2)-invariant, so the selection is too.
+    Distances are SE(2)-invariant, so the selection is too. Tokens at the same distance are taken in token order:
+    ``topk`` picks among exact ties at the k-th place by the size of K, so the distances get a ramp of
+    ``TIE_BREAK`` per token index (in float64, far below a float32 distance's resolution) that makes them unique;
+    the selection, and so T_env, does not depend on how far a batch pads the map.
     """
     with torch.no_grad():
         dist = (agent_pose[..., :, None, :2] - map_pose[..., None, :, :2]).square().sum(-1)  # [M, N, K]
-        dist = dist.masked_fill(~map_keys[..., None, :], float("inf"))
+        ramp = torch.arange(dist.shape[-1], device=dist.device, dtype=torch.float64) * TIE_BREAK  # [K]
+        dist = (dist.double() + ramp).masked_fill(~map_keys[..., None, :], float("inf"))
         near, index = dist.topk(min(count, dist.shape[-1]), dim=-1, largest=False, sorted=True)
     return index, torch.isfinite(near)
 
