@@ -47,6 +47,7 @@ class StageBase(L.LightningModule):
         self.init_cfg = dict(init or {})
         self.build()
         self.frozen = freeze_modules(self, list(freeze))
+        self.train()  # the frozen submodules in eval mode from the start: Lightning's fit loop never calls train()
         self.metrics = nn.ModuleDict({split: StageMetrics(*self.metric_classes()) for split in EVAL_SPLITS})
         self.init_report: InitReport | None = None
         self.run_config: dict[str, Any] | None = None  # the resolved run config, for the loggers
