@@ -4,8 +4,10 @@ the frozen foundation, the data order of staged vs joint runs, and one rollout c
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from helpers import random_injector
@@ -22,7 +24,8 @@ from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import build_plan, parse_injections
 from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
-from arma.training.dataset import CacheDataset
+from arma.training.dataset import CacheDataset, env_file
+from arma.training.env_cache import build_env_cache, env_folder, weights_digest
 from arma.training.run import build_datamodule
 from arma.training.stages.meta import LongIntervalStage, MetaStage, near_maneuver_onsets, replaced_meta_actions
 
@@ -251,3 +254,46 @@ def test_maneuver_onsets_and_replaced_meta_actions() -> None:
     assert replaced["keep_lane"][0, 0].tolist() == [kl] * 20 and replaced["keep_lane"][0, 1, :3].tolist() == [-1] * 3
     assert replaced["shuffled"][0, 0].tolist() == [kl] * 3 + [kl] * 17  # the other agent's, keep lane where none
     assert replaced["shuffled"][0, 1].tolist() == [-1] * 3 + meta[0, 0, 3:].tolist()
+
+
+def test_env_cache_holds_the_frozen_foundations_encoding(sumo_tiny_root: Path, tmp_path: Path) -> None:
+    """Each sample's cached T_env is its encoding alone (padding in the build batch changes nothing); a second
+    build writes nothing; another foundation gets another folder."""
+    cfg = _cfg(data_dir=sumo_tiny_root)
+    data = CacheDataset(cache_dir(sumo_tiny_root / "sumo_tiny" / "val", cfg))
+    data.cache = tmp_path  # build into a scratch folder, not the session's cache
+    stage = _stage()
+    foundation = stage.foundation.eval()
+    folder = env_folder(data, weights_digest(foundation))
+    assert build_env_cache(foundation, data, folder) == len(data)
+    assert build_env_cache(foundation, data, folder) == 0
+    with torch.no_grad():
+        for i in (0, len(data) - 1):
+            alone = foundation.encode_env(collate_samples([data.load(i)]).inputs)[0]
+            cached = np.load(env_file(folder, data.files[i]))
+            assert cached.shape == tuple(alone.shape) and np.allclose(cached, alone.numpy(), atol=1e-5)
+    data.env_dir = folder
+    batch = collate_samples([data[0], data[1]])
+    assert batch.env is not None and torch.equal(stage.encode_env(batch), batch.env)
+    other = _stage(seed=1).foundation
+    assert weights_digest(other) != weights_digest(foundation)
+
+
+def test_staged_run_from_the_env_cache_trains_as_without_it(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
+                                                             tmp_path: Path) -> None:
+    from helpers import run_script
+
+    args = ("experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "stage=meta",
+            f"foundation_ckpt={tiny_checkpoints['foundation']}", "trainer.limit_train_batches=1",
+            "trainer.limit_val_batches=1", "loader.limit_scenes.val=2")
+    plain, cached = tmp_path / "plain", tmp_path / "cached"
+    run_script("train.py", *args, f"hydra.run.dir={plain}")
+    run_script("train.py", *args, "stage.env_cache=true", f"hydra.run.dir={cached}")
+    a, b = (json.loads((run / "metrics.json").read_text())["fit"] for run in (plain, cached))
+    assert b["train/loss"] == pytest.approx(a["train/loss"], rel=1e-5)  # the first step: the same weights, T_env
+    assert b["val/loss"] > 0 and "val/control/ce_true" in b  # and it validates from the cache
+    train_cache = cache_dir(sumo_tiny_root / "sumo_tiny" / "train", _cfg(data_dir=sumo_tiny_root))
+    assert len(list(train_cache.glob("env-*/*.npy"))) == len(CacheDataset(train_cache))
+    proc = run_script("train.py", *args, "stage=joint", "stage.env_cache=true", f"hydra.run.dir={tmp_path / 'j'}",
+                      check=False)
+    assert proc.returncode != 0 and "stage.env_cache=true needs a frozen foundation" in proc.stderr

@@ -13,3 +13,5 @@ init:
   required: true               # stop at once, printing the command that trains a foundation, if none is found
   new: [predictor., injector.] # tensors the foundation checkpoint does not have
 freeze: [foundation]
+env_cache: false               # true: T_env of every sample computed once (the foundation is frozen) and read from disk
+                               # (<split cache>/env-<weights digest>/, ~0.5 MB a sample; 2.1x faster steps on 2 cores)

@@ -184,6 +184,7 @@ class Stage(TypedDict):
     init: StageInit | None
     freeze: list[str]
     action_loss_weight: NotRequired[float]
+    env_cache: NotRequired[bool]
 
 
 Instances = dict[str, Target | None]  # callbacks / loggers by name; null drops one

@@ -30,6 +30,7 @@ class TrainBatch:
     ego_index: Tensor  # [B] long
     current_index: int
     scenario_id: list[str]
+    env: Tensor | None = None  # [B, N, T, D] T_env read from a T_env cache (training.env_cache), else None
 
     def to(self, device: torch.device | str) -> TrainBatch:
         moved = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -88,4 +89,5 @@ def collate_samples(samples: Sequence[dict[str, np.ndarray]]) -> TrainBatch:
         ego_index=torch.tensor([int(s["ego_index"]) for s in samples], dtype=torch.long),
         current_index=currents.pop(),
         scenario_id=[str(s["scenario_id"]) for s in samples],
+        env=_pad(get("env"), 0.0, torch.float32) if all("env" in s for s in samples) else None,
     )

@@ -19,6 +19,11 @@ def spread(count: int, limit: int | None) -> list[int]:
     return [i * count // limit for i in range(limit)]
 
 
+def env_file(folder: Path, sample: Path) -> Path:
+    """Where the T_env of cached sample ``sample`` (``<shard>/<name>.npz``) lies in a T_env cache ``folder``."""
+    return folder / f"{sample.parent.name}-{sample.stem}.npy"
+
+
 class CacheDataset(Dataset):
     """Samples of one split's cache, in the cache's fixed order; ``shards`` keeps the first that many shards
     (the split the data config plans), ``limit`` then keeps that many samples, spread evenly."""
@@ -31,6 +36,7 @@ class CacheDataset(Dataset):
         if not self.files:
             raise MissingInputError(f"{self.cache}: cache has no samples")
         self._agents: list[int] | None = None
+        self.env_dir: Path | None = None  # a T_env cache (training.env_cache): samples then carry "env" [n, T, D]
 
     def __len__(self) -> int:
         return len(self.files)
@@ -41,5 +47,12 @@ class CacheDataset(Dataset):
             self._agents = [sample_agents(f) for f in self.files]
         return self._agents
 
-    def __getitem__(self, index: int) -> dict[str, np.ndarray]:
+    def load(self, index: int) -> dict[str, np.ndarray]:
+        """The cached sample ``index`` as stored."""
         return load_sample(self.files[index])
+
+    def __getitem__(self, index: int) -> dict[str, np.ndarray]:
+        sample = self.load(index)
+        if self.env_dir is not None:
+            sample["env"] = np.load(env_file(self.env_dir, self.files[index]))
+        return sample

@@ -27,6 +27,7 @@ from arma.models.config import ModelConfigError
 from arma.models.foundation import FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
 from arma.training.collate import TrainBatch
+from arma.training.env_cache import build_env_cache, env_folder, weights_digest
 from arma.training.metrics import StepOutput, masked_cross_entropy
 from arma.training.stages.base import StageBase
 from arma.training.stages.foundation import token_target
@@ -71,7 +72,8 @@ class MetaStage(StageBase):
     def __init__(self, model: Mapping[str, Any], optimizer: Callable[..., torch.optim.Optimizer],
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
-                 freeze: Sequence[str] = (), name: str = "") -> None:
+                 freeze: Sequence[str] = (), name: str = "", env_cache: bool = False) -> None:
+        self.env_cache = bool(env_cache)
         if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
             raise UserError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
         self.action_loss_weight = float(action_loss_weight)
@@ -89,9 +91,28 @@ class MetaStage(StageBase):
         return not any(p.requires_grad for m in (f.agent_encoder, f.map_encoder, f.fusion) for p in m.parameters())
 
     def encode_env(self, batch: TrainBatch) -> Tensor:
-        """T_env [B, N, T, D]; without autograd when the environment encoder is frozen."""
+        """T_env [B, N, T, D]: read from the batch when a T_env cache supplies it, else computed (without autograd
+        when the environment encoder is frozen)."""
+        if batch.env is not None:
+            return batch.env
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.env_frozen):
             return self.foundation.encode_env(batch.inputs)
+
+    def on_fit_start(self) -> None:
+        """``stage.env_cache=true``: build (or find) the T_env cache of the fit's splits, and read from it."""
+        if not self.env_cache:
+            return
+        if not self.env_frozen or self.foundation not in self.frozen:
+            raise ModelConfigError("stage.env_cache=true needs a frozen foundation (stage=meta: freeze: "
+                                   "[foundation]); a trained environment encoder changes T_env at every step")
+        datasets = getattr(self.trainer.datamodule, "datasets", {})
+        self.foundation.eval()  # frozen: it stays in eval mode for the whole fit (StageBase.train)
+        digest = weights_digest(self.foundation)
+        for dataset in datasets.values():
+            folder = env_folder(dataset, digest)
+            build_env_cache(self.foundation, dataset, folder, self.global_rank, self.trainer.world_size)
+            self.trainer.strategy.barrier()
+            dataset.env_dir = folder
 
     def meta_inputs(self, batch: TrainBatch) -> tuple[Tensor, Tensor]:
         """(history fed to the predictor [B, N, T], meta-actions injected [B, N, T]); here both are C."""

@@ -1,0 +1,68 @@
+"""The T_env cache of a staged meta run (``stage.env_cache=true``).
+
+A staged run trains the predictor and the injector on a frozen foundation in eval mode, so the environment encoding
+T_env of a sample never changes during the run. It is computed once per sample, at the start of the fit, and read
+from disk after: one ``.npy`` of float32 [n, T, D] per sample (n: its agents) in ``<split cache>/env-<digest>/``,
+where the digest is of the foundation's weights (another foundation gets another folder). Writes are atomic and a
+file already there is kept, so an interrupted build resumes; every process of a DDP run builds its share.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from arma.training.collate import collate_samples
+from arma.training.dataset import CacheDataset, env_file
+from arma.utils.atomic import write_bytes_atomic
+
+log = logging.getLogger(__name__)
+
+BUILD_BATCH = 4  # samples per encoding batch while building
+
+
+def weights_digest(module: nn.Module) -> str:
+    """A short digest of a module's weights (names, shapes and values)."""
+    digest = hashlib.sha1()
+    for name, tensor in sorted(module.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(str(tuple(tensor.shape)).encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:12]
+
+
+def env_folder(dataset: CacheDataset, digest: str) -> Path:
+    return dataset.cache / f"env-{digest}"
+
+
+def _save(path: Path, env: np.ndarray) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, env)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+@torch.no_grad()
+def build_env_cache(foundation: nn.Module, dataset: CacheDataset, folder: Path, rank: int = 0,
+                    world_size: int = 1) -> int:
+    """Write the T_env of every sample of ``dataset`` missing from ``folder`` (rank r of W takes every W-th);
+    returns how many this process wrote. The foundation must be in eval mode (it is frozen)."""
+    if foundation.training:
+        raise RuntimeError("build_env_cache: the foundation must be in eval mode (a frozen foundation)")
+    missing = [i for i, f in enumerate(dataset.files) if not env_file(folder, f).is_file()][rank::world_size]
+    for start in range(0, len(missing), BUILD_BATCH):
+        chunk: Sequence[int] = missing[start:start + BUILD_BATCH]
+        samples = [dataset.load(i) for i in chunk]
+        env = foundation.encode_env(collate_samples(samples).inputs)  # [B, N, T, D]
+        for b, i in enumerate(chunk):
+            n = samples[b]["agent_type"].shape[0]
+            _save(env_file(folder, dataset.files[i]), env[b, :n].float().numpy())
+    if missing:
+        log.info("T_env cache %s: %d samples encoded", folder, len(missing))
+    return len(missing)
