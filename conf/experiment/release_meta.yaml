@@ -1,0 +1,28 @@
+# @package _global_
+# The released staged meta model (release/meta.ckpt, HistMA on): stage=meta on the released foundation, the same
+# 3 852 train scenes, T_env read from the cache (the foundation is frozen), 3 000 steps at the constant Adan lr,
+# validation on 128 val scenes every 250 steps with the teacher-forced control signal (val/control/*).
+# After release/foundation.ckpt exists:
+#   python train.py experiment=release_meta hydra.run.dir=outputs/release/meta
+defaults:
+  - override /stage: meta
+foundation_ckpt: ${paths.root_dir}/release/foundation.ckpt
+data:
+  splits:
+    train:
+      sims_per_network: 1
+loader:
+  batch_size: 4
+  limit_scenes: {train: null, val: 128, test: null}
+stage:
+  env_cache: true
+trainer:
+  max_epochs: null
+  max_steps: 3000
+  check_val_every_n_epoch: null
+  val_check_interval: 250
+  log_every_n_steps: 25
+callbacks:
+  rich_progress_bar: null
+  step_checkpoint:
+    every_n_train_steps: 25
