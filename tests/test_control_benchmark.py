@@ -74,6 +74,8 @@ def test_a_target_the_momentum_performs_is_rejected(scene: Scene) -> None:
     assert (straight == LLC).any()
     assert _rejection(tilted, LLC) == "momentum_performs"
     assert not (momentum_labels(_as_ego(scene, 1), CFG, 0.1) == LLC).any()  # aligned: momentum keeps its lane
+    first = momentum_labels(_as_ego(scene, 0, 0), CFG, 0.1)  # no previous frame: both rows go straight on
+    assert first.shape == (2, scene.num_steps - 1) and (first[0] == first[1]).all()
 
 
 def test_momentum_extrapolations_follow_their_definition() -> None:

@@ -95,9 +95,11 @@ def momentum_labels(scene: Scene, cfg: LabelConfig, dt: float) -> np.ndarray:
     """The labeler's classes int8 [2, S] of the ego's future extrapolated from the current frame at constant
     velocity (row 0) and at constant speed and yaw rate of the last two frames (row 1)."""
     ego, t = scene.ego_index, scene.current_index
-    st = scene.agent_state[ego, t - 1:t + 1].astype(np.float64)  # [2, 9] previous and current frame
+    prev = max(t - 1, 0)  # no previous frame at t = 0: straight on
+    st = scene.agent_state[ego, [prev, t]].astype(np.float64)  # [2, 9] previous and current frame
     state = torch.from_numpy(np.stack([st[:, X], st[:, Y], st[:, HEADING], np.hypot(st[:, VX], st[:, VY])], -1))
-    yaw = momentum_yaw_rate(state[0], state[1], dt) if scene.agent_valid[ego, t - 1] else torch.zeros(())
+    turning = prev < t and scene.agent_valid[ego, prev]
+    yaw = momentum_yaw_rate(state[0], state[1], dt) if turning else torch.zeros((), dtype=torch.float64)
     future = constant_turn_rate(state[1].expand(2, 4), torch.stack((torch.zeros(()), yaw)),
                                 scene.num_steps - t - 1, dt).numpy()  # [2, S, 4]
     copies = ego_samples_scene(scene, future[..., :3], future[..., 3])

@@ -107,11 +107,12 @@ def extrapolated(batch: TrainBatch, num_rollouts: int, num_steps: int, dt: float
     of the last two frames (``turning``) or straight on. An ego without a valid previous frame goes straight."""
     replay = log_replay(batch, num_rollouts, num_steps)
     now, rows = batch.current_index, torch.arange(batch.ego_index.shape[0])
+    prev = max(now - 1, 0)  # no previous frame at the first one: straight on
     ego = replay.states[rows, 0, batch.ego_index]  # [B, T, 4]
-    yaw = momentum_yaw_rate(ego[:, now - 1], ego[:, now], dt)  # [B]
-    if not turning:
+    yaw = momentum_yaw_rate(ego[:, prev], ego[:, now], dt)  # [B]
+    if not turning or prev == now:
         yaw = torch.zeros_like(yaw)
-    yaw = torch.where(batch.log_valid[rows, batch.ego_index, now - 1], yaw, 0.0)
+    yaw = torch.where(batch.log_valid[rows, batch.ego_index, prev], yaw, 0.0)
     future = constant_turn_rate(ego[:, now], yaw, num_steps, dt)  # [B, S, 4]
     states = replay.states.clone()
     states[rows, :, batch.ego_index, now + 1:] = future[:, None].to(states)
