@@ -27,7 +27,8 @@ $(STAMP): pyproject.toml
 # and injected vs sampled rollouts of one scene (picture and HTML viewer).
 demo: $(STAMP)
 	$(BIN)/python pipeline.py profile=demo variant=meta 'evals=[decision]' hydra.run.dir=$(DEMO)/pipeline
-	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra
+	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra \
+		'caption="make demo: a few training steps on a small dataset; the numbers check that the chain runs and measure nothing"'
 	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO)/train/meta-s0/checkpoints/last.ckpt scene=val/0 \
 		$(DEMO_INJECT) num_rollouts=6 viewer=true hydra.run.dir=$(DEMO)/generate
 	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"

@@ -12,3 +12,4 @@ root: ${paths.log_dir}/paper/${profile.name}     # searched recursively
 dataset: ${profile.data}                         # the runs of this dataset (data.name)
 out: ${root}/tables
 tables: [table1, table2, table3, table4, control]
+caption: null                                    # a line printed under the title of tables.md (what the runs are)

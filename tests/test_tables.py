@@ -129,8 +129,10 @@ def test_written_tables(runs: Path, tmp_path: Path) -> None:
 
 def test_tables_entry_point(runs: Path, tmp_path: Path) -> None:
     proc = run_script("tables.py", f"root={runs}", "dataset=sumo", f"out={tmp_path / 'tables'}",
-                      f"hydra.run.dir={tmp_path / 'hydra'}")
+                      f"hydra.run.dir={tmp_path / 'hydra'}", 'caption="a smoke run; it measures nothing"')
     assert "### table3" in proc.stdout and (tmp_path / "tables" / "tables.tex").is_file()
+    assert "**a smoke run; it measures nothing**" in (tmp_path / "tables" / "tables.md").read_text()
+    assert "### control" in proc.stdout  # the control rows are one of the default tables
     bad = run_script("tables.py", f"root={runs}", "tables=[table9]", f"hydra.run.dir={tmp_path / 'h2'}",
                      check=False)
     assert bad.returncode != 0 and "table9" in bad.stderr

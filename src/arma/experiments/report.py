@@ -26,7 +26,7 @@ def run_tables(cfg: DictConfig) -> dict[str, Any]:
         raise UserError(f"tables: {unknown[0]!r} is no table (known: {sorted(names)})")
     found = find_runs(root)
     built = build_tables([names[n] for n in cfg.tables], found, str(cfg.dataset))
-    paths = write_tables(built, Path(str(cfg.out)), root)
+    paths = write_tables(built, Path(str(cfg.out)), root, cfg.get("caption"))
     print("\n".join(markdown(t) for t in built))
     log.info("%d evaluation runs (%d duplicates ignored, %d unreadable) -> %s", len(found.runs),
              len(found.duplicates), len(found.unreadable), paths["md"])

@@ -80,8 +80,9 @@ def _cell(runs: Sequence[EvalRun], key: str, task: str, target: str | None = Non
         cell.scenes = len(columns[0]["key"])
         bounds = decision_interval(columns)
         cell.interval = None if bounds is None else bounds[key]
-    else:
-        counts = [r.metrics.get("eval_scenes_this_run", 0) + r.metrics.get("eval_scenes_resumed", 0) for r in runs]
+    else:  # a decision run's items include its counterfactual targets: its scenes are the listed ones
+        counts = [r.metrics["scenes"] if task == "decision" and "scenes" in r.metrics else
+                  r.metrics.get("eval_scenes_this_run", 0) + r.metrics.get("eval_scenes_resumed", 0) for r in runs]
         cell.scenes = int(min(counts)) if counts else 0
     return cell
 
@@ -184,9 +185,10 @@ def as_json(table: BuiltTable) -> dict[str, Any]:
                                 for k, c in r.cells.items()}} for r in table.rows]}
 
 
-def write_tables(tables: Sequence[BuiltTable], out: Path, root: Path) -> dict[str, Path]:
-    """tables.md, tables.tex and tables.json under ``out`` (written atomically)."""
-    md = f"# Tables from the runs under `{root}`\n\n" + "\n".join(markdown(t) for t in tables)
+def write_tables(tables: Sequence[BuiltTable], out: Path, root: Path, caption: str | None = None) -> dict[str, Path]:
+    """tables.md, tables.tex and tables.json under ``out`` (written atomically); ``caption`` goes under the title."""
+    note = f"**{caption}**\n\n" if caption else ""
+    md = f"# Tables from the runs under `{root}`\n\n{note}" + "\n".join(markdown(t) for t in tables)
     tex = "\n".join(latex(t) for t in tables)
     paths = {"md": out / "tables.md", "tex": out / "tables.tex", "json": out / "tables.json"}
     write_bytes_atomic(paths["md"], md.encode())
