@@ -14,8 +14,8 @@ import torch
 
 from arma.data.scene import HEADING, VX, VY, Scene, X, Y
 from arma.evaluation.counterfactuals import CounterfactualRule, counterfactual_targets, lane_turn_deg
-from arma.evaluation.decision_list import LIST_FORMAT, read_list
-from arma.evaluation.decision_onset import OnsetRule, ego_lane, momentum_labels, onset_rejection
+from arma.evaluation.decision_list import LIST_FORMAT, read_list, sumo_confirms
+from arma.evaluation.decision_onset import OnsetRule, ego_lane, maneuver_onset, momentum_labels, onset_rejection
 from arma.kinematics.extrapolate import constant_turn_rate, momentum_yaw_rate
 from arma.labels import label_meta_actions
 from arma.labels.config import label_config
@@ -171,3 +171,14 @@ def test_committed_v2_list_holds_only_targets_the_momentum_does_not_perform() ->
     assert any(k.startswith("onset_early_onset/") for k in doc["skipped"])
     assert any(k.startswith("onset_momentum_performs/") for k in doc["skipped"])
     assert sum(len(s["counterfactuals"]) for s in doc["scenes"]) == sum(doc["counterfactual_counts"].values()) > 0
+
+
+def test_scenes_without_simulator_truth_are_mined_by_the_labeler_alone(scene: Scene) -> None:
+    """A WOMD scene has no SUMO extras: nothing confirms or refutes its target (the list says ``labeler``), and the
+    onset rule reads the labeler's frames alone (a lane change already under way is still rejected)."""
+    bare = dataclasses.replace(scene, extras={})
+    assert sumo_confirms(_as_ego(bare, 1), LLC) is None and sumo_confirms(_as_ego(scene, 1), LLC) is True
+    labels = label_meta_actions(bare, CFG)
+    assert maneuver_onset(_as_ego(bare, 1), labels, LLC) == int(np.flatnonzero(labels[1] == LLC)[0])
+    assert _rejection(_as_ego(bare, 1, LC_FRAMES[0] - 10), LLC) is None
+    assert _rejection(_as_ego(bare, 1, LC_FRAMES[0] + 5), LLC) == "early_onset"
