@@ -10,7 +10,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from arma.experiments.pipeline import chain, train_dir
+from arma.experiments.pipeline import chain, eval_job, train_dir
 from arma.experiments.plan import profile_from, variants_from
 from arma.experiments.runs import STAMP, Job, RunConflictError, check_stamp, is_finished
 from tests.helpers import ROOT, run_script
@@ -110,6 +110,12 @@ def test_variants_and_profiles_are_checked() -> None:
     with pytest.raises(ValueError, match="variant='metta'"):
         chain(variants, "metta")
     assert train_dir(Path("/o"), "meta", 2) == Path("/o/train/meta-s2")
+    fixed = profile_from({"name": "x", "data": "sumo", "checkpoints": {"meta": "release/meta.ckpt"}}, variants)
+    assert fixed.fixed_checkpoint("meta") == "release/meta.ckpt" and fixed.fixed_checkpoint("foundation") is None
+    job = eval_job(Path("/o"), fixed, "decision", variants["meta"], 0, ())
+    assert "ckpt=release/meta.ckpt" in job.overrides and job.run_dir == Path("/o/eval/decision/meta-s0")
+    with pytest.raises(ValueError, match=r"profile.checkpoints.metta='m.ckpt': a variant"):
+        profile_from({"name": "x", "data": "sumo", "checkpoints": {"metta": "m.ckpt"}}, variants)
 
 
 @pytest.mark.parametrize("table", sorted(p.stem for p in (ROOT / "sweeps" / "table").glob("*.yaml")))

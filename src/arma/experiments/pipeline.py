@@ -75,7 +75,7 @@ def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str
 
 
 def eval_job(root: Path, profile: Profile, task: str, variant: Variant, seed: int, common: tuple[str, ...]) -> Job:
-    ckpt = variant.replay or last_ckpt(root, profile, variant.name, seed)
+    ckpt = variant.replay or profile.fixed_checkpoint(variant.name) or last_ckpt(root, profile, variant.name, seed)
     overrides = (f"data={profile.data}", f"eval={task}", f"ckpt={ckpt}", f"seed={seed}", *common,
                  *profile.evaluate.get(task, ()))
     return Job("evaluate.py", eval_dir(root, task, variant.name, seed), overrides)
@@ -98,7 +98,7 @@ def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
         run_always("prepare.py",
                    [*profile.prepare, *common, f"hydra.run.dir={root / 'prepare' / profile.data}"], scripts, dry)
     for variant in chain(variants, str(cfg.variant)):
-        if variant.replay is not None:  # nothing to train
+        if variant.replay is not None or profile.fixed_checkpoint(variant.name):  # nothing to train
             continue
         job = train_job(root, profile, variant, seed, common)
         done[str(job.run_dir)] = ensure(job, scripts, dry)

@@ -34,6 +34,7 @@ class Profile:
     evaluate: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     needs: Mapping[str, str] = field(default_factory=dict)   # variant -> the variant it starts from here
     shared: tuple[str, ...] = ()      # variants trained once (seed 0) for every seed's cell
+    checkpoints: Mapping[str, str] = field(default_factory=dict)  # variant -> its trained checkpoint (not trained)
 
     def train_seed(self, variant: str, seed: int) -> int:
         """The seed of the training a cell of ``seed`` uses for ``variant`` (0 for a shared variant)."""
@@ -42,6 +43,10 @@ class Profile:
     def variants(self, variants: Mapping[str, Variant]) -> dict[str, Variant]:
         """The variants with this profile's ``needs`` in place of theirs."""
         return {n: Variant(n, v.train, self.needs.get(n, v.needs), v.replay) for n, v in variants.items()}
+
+    def fixed_checkpoint(self, variant: str) -> str | None:
+        """The checkpoint this profile evaluates for ``variant`` instead of training it, if any."""
+        return self.checkpoints.get(variant)
 
 
 def _strings(value: Any, key: str) -> tuple[str, ...]:
@@ -83,7 +88,7 @@ def variants_from(raw: Mapping[str, Any]) -> dict[str, Variant]:
 def profile_from(raw: Mapping[str, Any], variants: Mapping[str, Variant]) -> Profile:
     """``profile`` of pipeline.yaml, checked against the variants and the evaluation tasks."""
     raw = _mapping(raw, "profile")
-    known = {"name", "data", "prepare", "train", "variant_train", "evaluate", "needs", "shared"}
+    known = {"name", "data", "prepare", "train", "variant_train", "evaluate", "needs", "shared", "checkpoints"}
     unknown = set(raw) - known
     if unknown:
         raise UserError(f"profile.{sorted(unknown)[0]}: unknown key (known: {sorted(known)})")
@@ -109,5 +114,11 @@ def profile_from(raw: Mapping[str, Any], variants: Mapping[str, Variant]) -> Pro
     for name in shared:
         if name not in variants:
             raise UserError(f"profile.shared: {name!r} is no variant (known: {sorted(variants)})")
+    checkpoints = {}
+    for name, path in _mapping(raw.get("checkpoints"), "profile.checkpoints").items():
+        if name not in variants or not isinstance(path, str) or not path:
+            raise UserError(f"profile.checkpoints.{name}={path!r}: a variant (known: {sorted(variants)}) and the path "
+                            "of its trained checkpoint")
+        checkpoints[name] = path
     return Profile(raw["name"], raw["data"], _strings(raw.get("prepare"), "profile.prepare"),
-                   _strings(raw.get("train"), "profile.train"), variant_train, evaluate, needs, shared)
+                   _strings(raw.get("train"), "profile.train"), variant_train, evaluate, needs, shared, checkpoints)
