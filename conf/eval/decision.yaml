@@ -10,7 +10,7 @@ batch_size: 1              # scenes per rollout batch (seeds depend on the batch
 inject_frames: 1           # the target is forced at the current frame only, then the model's own meta-actions
 protocol: paper            # paper (inject_frames, then the model's own) | hold (the target forced over the horizon)
 no_injection: true         # also sample every scene with no injection, same seeds: the injection gain
-counterfactuals: true      # also inject the list's counterfactual targets (maneuvers the log does not do)
+inject_counterfactuals: true  # also inject the list's counterfactual targets (maneuvers the log does not do)
 others: foundation         # the other agents: no meta-actions
 viewer_scenes: []          # scenario ids of listed scenes whose samples get viewers/<id>.html (HTML viewer)
 sampling:

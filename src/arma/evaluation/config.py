@@ -37,7 +37,7 @@ class EvalConfig:
     inject_frames: int = 1  # decision / intent: frames the target is forced from the current one (then sampled)
     protocol: str = "paper"  # decision: paper (inject_frames, then the model's own) | hold (forced over the horizon)
     no_injection: bool = True  # decision: also sample each scene with no injection, same seed (the injection gain)
-    counterfactuals: bool = True  # decision: also inject the list's counterfactual targets (v2 lists)
+    inject_counterfactuals: bool = True  # decision: also inject the list's counterfactual targets (v2 lists)
     ego: str = "sampled"  # realism: meta-action source of the ego (sampled / log / foundation)
     others: str = "foundation"  # meta-action source of the other agents
     config: str = "2025"  # realism: sim-agents challenge config

@@ -4,7 +4,7 @@ model's own meta-actions; ``hold``: over the whole horizon), N futures are sampl
 foundation, and each sampled ego future is judged by the labeler (:mod:`arma.evaluation.judge`).
 
 Control measurements on the same scenes and seeds: with ``eval.no_injection`` the same model also samples every
-scene with no injection (its own meta-actions), which gives the injection gain; with ``eval.counterfactuals`` the
+scene with no injection (its own meta-actions), which gives the injection gain; with ``eval.inject_counterfactuals`` the
 list's counterfactual targets (maneuvers the log does not do, where the map allows them) are injected too, each an
 item of part ``counterfactual/<class>``. A model without a meta-action input (a foundation, the replays) is its own
 no-injection row: its samples do not depend on the target."""
@@ -64,7 +64,7 @@ class DecisionTask(EvalTask):
     @classmethod
     def scenes(cls, cache: Path, ecfg: EvalConfig) -> list[EvalItem]:
         logged = benchmark_items(cache, ecfg)
-        return with_counterfactuals(ecfg, logged) if ecfg.counterfactuals else logged
+        return with_counterfactuals(ecfg, logged) if ecfg.inject_counterfactuals else logged
 
     def metric(self) -> DecisionFollowing:
         return DecisionFollowing()
