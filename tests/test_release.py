@@ -80,3 +80,17 @@ def test_loading_on_other_data_warns_naming_both_versions(tiny_checkpoints: dict
         differ = warn_release_versions(other, nets)
     assert len(differ) == 1 and differ[0].startswith("cache_key: trained on ")
     assert trained["cache_key"] in caplog.text and data_versions(other)["cache_key"] in caplog.text
+
+
+def test_the_learning_curve_of_a_resumed_run_keeps_every_session(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("snapshot", ROOT / "scripts" / "snapshot_release_run.py")
+    snapshot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(snapshot)
+    old, new = tmp_path / "old.csv", tmp_path / "new.csv"
+    old.write_text("step,train/loss,val/loss\n24,3.0,\n249,,1.76\n")
+    new.write_text("step,train/loss,val/loss\n249,,1.75\n274,1.5,\n")  # the resumed session re-logged step 249
+    rows = snapshot.merged_rows(old, new)
+    assert [(r["step"], r.get("val/loss"), r.get("train/loss")) for r in rows] == [
+        ("24", None, "3.0"), ("249", "1.75", None), ("274", None, "1.5")]
