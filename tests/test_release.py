@@ -94,3 +94,16 @@ def test_the_learning_curve_of_a_resumed_run_keeps_every_session(tmp_path: Path)
     rows = snapshot.merged_rows(old, new)
     assert [(r["step"], r.get("val/loss"), r.get("train/loss")) for r in rows] == [
         ("24", None, "3.0"), ("249", "1.75", None), ("274", None, "1.5")]
+
+
+def test_a_release_foundation_starts_a_staged_run_and_a_wrong_size_lists_the_keys(
+        sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path], tmp_path: Path) -> None:
+    from tests.helpers import run_script
+
+    ckpt, _ = _release(tiny_checkpoints["foundation"], tmp_path / "release")
+    args = ("experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "stage=meta", f"foundation_ckpt={ckpt}",
+            "trainer.limit_train_batches=1", "trainer.limit_val_batches=1", "loader.limit_scenes.val=2")
+    run_script("train.py", *args, f"hydra.run.dir={tmp_path / 'meta'}")
+    assert json.loads((tmp_path / "meta" / "metrics.json").read_text())["init_checkpoint"] == str(ckpt)
+    proc = run_script("train.py", *args, "model.d_model=32", f"hydra.run.dir={tmp_path / 'big'}", check=False)
+    assert proc.returncode != 0 and str(ckpt) in proc.stderr and "shape mismatch foundation." in proc.stderr

@@ -6,9 +6,11 @@ from collections.abc import Mapping
 
 from torch import Tensor
 
+from arma.utils.errors import UserError
+
 
 def check_state_shapes(expected: Mapping[str, Tensor], loaded: Mapping[str, Tensor], source: str) -> None:
-    """Raise ValueError naming missing, unexpected and differently shaped keys."""
+    """Raise a user error (a ValueError) naming missing, unexpected and differently shaped keys."""
     missing = sorted(set(expected) - set(loaded))
     unexpected = sorted(set(loaded) - set(expected))
     shapes = [f"{k}: checkpoint {tuple(loaded[k].shape)} vs model {tuple(expected[k].shape)}"
@@ -18,4 +20,4 @@ def check_state_shapes(expected: Mapping[str, Tensor], loaded: Mapping[str, Tens
         lines += [f"  shape mismatch {s}" for s in shapes]
         lines += [f"  missing in checkpoint: {k}" for k in missing]
         lines += [f"  unexpected in checkpoint: {k}" for k in unexpected]
-        raise ValueError("\n".join(lines))
+        raise UserError("\n".join(lines))
