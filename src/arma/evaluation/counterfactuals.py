@@ -68,6 +68,11 @@ def length_ahead(points: np.ndarray, xy: np.ndarray) -> float:
     return float(seg_len[k] * (1 - frac[k]) + seg_len[k + 1:].sum())
 
 
+def lane_length(points: np.ndarray) -> float:
+    """Arc length of a polyline [P, 2]."""
+    return float(np.hypot(*np.diff(points, axis=0).T).sum())
+
+
 def _rows_of(scene: Scene) -> dict[int, int]:
     return {int(i): k for k, i in enumerate(scene.map_id)}
 
@@ -88,8 +93,8 @@ def reachable_lanes(scene: Scene, start: int, ahead: float, reach: float) -> lis
             continue
         seen.add(row)
         out.append((row, dist))
-        length = float(np.hypot(*np.diff(lane_points(scene, row), axis=0).T).sum())
-        queue.extend((nxt, dist + length) for nxt in _exits(scene, rows, row))
+        end = dist + lane_length(lane_points(scene, row))
+        queue.extend((nxt, end) for nxt in _exits(scene, rows, row))
     return out
 
 
@@ -107,7 +112,7 @@ def straight_continues(scene: Scene, start: int, ahead: float, reach: float, str
             points = lane_points(scene, nxt)
             if nxt not in seen and abs(lane_turn_deg(points)) <= straight_deg:
                 seen.add(nxt)
-                stack.append((nxt, dist + float(np.hypot(*np.diff(points, axis=0).T).sum())))
+                stack.append((nxt, dist + lane_length(points)))
     return False
 
 
