@@ -27,7 +27,9 @@ from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset, env_file
 from arma.training.env_cache import build_env_cache, env_folder, weights_digest
 from arma.training.run import build_datamodule
-from arma.training.stages.meta import LongIntervalStage, MetaStage, near_maneuver_onsets, replaced_meta_actions
+from arma.training.metrics import masked_cross_entropy
+from arma.training.stages.meta import (CONTROL_WINDOW, LongIntervalStage, MetaStage, near_maneuver_onsets,
+                                     replaced_meta_actions, weighted_cross_entropy)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1, d_a=825,
@@ -114,6 +116,51 @@ def test_frozen_foundation_stays_in_eval_mode_and_out_of_the_optimizer(batch: Tr
     assert stage.env_frozen
     with pytest.raises(ValueError, match="stage.freeze"):
         MetaStage(model=TINY, optimizer=lambda params: Adan(params), freeze=["fundation"])
+
+
+def test_temporal_layers_train_on_a_frozen_environment_encoder(batch: TrainBatch) -> None:
+    """Freezing only the environment encoder: it stays in eval mode and T_env needs no autograd (the T_env cache
+    applies), the temporal layers and head are optimised, and the cache digest ignores them."""
+    env = ["foundation.agent_encoder", "foundation.map_encoder", "foundation.fusion"]
+    stage = MetaStage(model={**TINY, "dropout": 0.5}, optimizer=lambda params: Adan(params, lr=1e-2), freeze=env)
+    stage.train()
+    assert stage.env_frozen and not any(m.training for e in stage.foundation.env_modules() for m in e.modules())
+    assert stage.foundation.history.training
+    optimized = {id(p) for group in stage.configure_optimizers().param_groups for p in group["params"]}
+    assert {id(p) for p in stage.foundation.history.parameters()} <= optimized
+    assert not {id(p) for e in stage.foundation.env_modules() for p in e.parameters()} & optimized
+    env_before, all_before = weights_digest(*stage.foundation.env_modules()), weights_digest(stage.foundation)
+    with torch.no_grad():
+        next(stage.foundation.history.parameters()).add_(1.0)  # what a step of this run changes
+    assert weights_digest(*stage.foundation.env_modules()) == env_before
+    assert weights_digest(stage.foundation) != all_before
+
+
+def test_onset_weight_weighs_the_frames_around_maneuver_starts(batch: TrainBatch) -> None:
+    """stage.onset_weight: the fitted action loss is Σ w·CE / Σ w with w > 1 near maneuver starts; the logged
+    action_loss stays the plain CE; 1 is the paper's loss."""
+    logits = torch.tensor([[2.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    target = torch.tensor([0, 0, -1])
+    ce = torch.nn.functional.cross_entropy(logits[:2], target[:2], reduction="none")
+    weighted = weighted_cross_entropy(logits, target, torch.tensor([1.0, 3.0, 100.0]))
+    assert float(weighted) == pytest.approx(float((ce[0] + 3 * ce[1]) / 4))
+    plain, _ = masked_cross_entropy(logits, target)
+    assert float(weighted_cross_entropy(logits, target, torch.ones(3))) == pytest.approx(float(plain))
+    near = near_maneuver_onsets(torch.where(batch.inputs.agent_mask[..., None], batch.meta_action, -1),
+                                CONTROL_WINDOW)
+    assert near.any() and not near.all()  # the tiny scenes have maneuver starts, and frames away from them
+    outs = {}
+    for w in (1.0, 5.0):
+        torch.manual_seed(0)
+        stage = MetaStage(model=TINY, optimizer=lambda params: Adan(params), onset_weight=w).eval()
+        with torch.no_grad():
+            outs[w] = stage.compute(batch).losses
+    for w, losses in outs.items():
+        assert float(losses["action_loss"]) == pytest.approx(float(outs[1.0]["action_loss"]))
+    assert float(outs[1.0]["loss"]) == pytest.approx(float(outs[1.0]["meta_loss"] + outs[1.0]["action_loss"]))
+    assert abs(float(outs[5.0]["loss"] - outs[1.0]["loss"])) > 1e-4
+    with pytest.raises(ValueError, match=r"stage\.onset_weight=0\.5"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), onset_weight=0.5)
 
 
 def test_untrained_injector_leaves_the_foundation_as_it_is(batch: TrainBatch) -> None:
@@ -296,4 +343,4 @@ def test_staged_run_from_the_env_cache_trains_as_without_it(sumo_tiny_root: Path
     assert len(list(train_cache.glob("env-*/*.npy"))) == len(CacheDataset(train_cache))
     proc = run_script("train.py", *args, "stage=joint", "stage.env_cache=true", f"hydra.run.dir={tmp_path / 'j'}",
                       check=False)
-    assert proc.returncode != 0 and "stage.env_cache=true needs a frozen foundation" in proc.stderr
+    assert proc.returncode != 0 and "stage.env_cache=true needs a frozen environment encoder" in proc.stderr

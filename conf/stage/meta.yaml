@@ -8,6 +8,8 @@ defaults:
 name: meta
 _target_: arma.training.stages.meta.MetaStage
 action_loss_weight: 1.0        # λ
+onset_weight: 1.0              # action-loss weight of the frames within ±1 s of a maneuver's start (1: the paper's
+                               # plain CE; the other frames weigh 1)
 init:
   ckpt: ${foundation_ckpt}
   required: true               # stop at once, printing the command that trains a foundation, if none is found

@@ -185,6 +185,7 @@ class Stage(TypedDict):
     freeze: list[str]
     action_loss_weight: NotRequired[float]
     env_cache: NotRequired[bool]
+    onset_weight: NotRequired[float]
 
 
 Instances = dict[str, Target | None]  # callbacks / loggers by name; null drops one

@@ -17,6 +17,9 @@ from arma.models.layers import mlp
 from arma.models.temporal import TemporalStack
 
 
+ENV_MODULES = ("agent_encoder", "map_encoder", "fusion")  # what T_env (encode_env) is computed by
+
+
 class FoundationModel(nn.Module):
     """Causal in time: the logits at frame t (for token a_t, state t -> t+1) read frames <= t only."""
 
@@ -28,6 +31,10 @@ class FoundationModel(nn.Module):
         self.fusion = EnvironmentFusion(self.cfg)
         self.history = TemporalStack(self.cfg, self.cfg.num_time_layers)
         self.head = mlp(self.cfg.d_model, self.cfg.ffn_mult * self.cfg.d_model, self.cfg.d_a, norm_input=True)
+
+    def env_modules(self) -> list[nn.Module]:
+        """The submodules T_env depends on (everything before the temporal layers)."""
+        return [self.get_submodule(name) for name in ENV_MODULES]
 
     def encode_map(self, batch: ModelBatch) -> MapContext:
         """Map tokens and their map↔map fusion, once per scene."""

@@ -3,7 +3,8 @@
 A staged run trains the predictor and the injector on a frozen foundation in eval mode, so the environment encoding
 T_env of a sample never changes during the run. It is computed once per sample, at the start of the fit, and read
 from disk after: one ``.npy`` of float32 [n, T, D] per sample (n: its agents) in ``<split cache>/env-<digest>/``,
-where the digest is of the foundation's weights (another foundation gets another folder). Writes are atomic and a
+where the digest is of the weights T_env is computed by (another environment encoder gets another folder; a run
+that trains the temporal layers on a frozen environment encoder keeps its folder across a resume). Writes are atomic and a
 file already there is kept, so an interrupted build resumes; every process of a DDP run builds its share.
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from arma.models.foundation import FoundationModel
 from arma.training.collate import collate_samples
 from arma.training.dataset import CacheDataset, env_file
 from arma.utils.atomic import write_bytes_atomic
@@ -28,10 +30,11 @@ log = logging.getLogger(__name__)
 BUILD_BATCH = 4  # samples per encoding batch while building
 
 
-def weights_digest(module: nn.Module) -> str:
-    """A short digest of a module's weights (names, shapes and values)."""
+def weights_digest(*modules: nn.Module) -> str:
+    """A short digest of modules' weights (names, shapes and values)."""
     digest = hashlib.sha1()
-    for name, tensor in sorted(module.state_dict().items()):
+    items = [(f"{i}.{name}", t) for i, module in enumerate(modules) for name, t in module.state_dict().items()]
+    for name, tensor in sorted(items):
         digest.update(name.encode())
         digest.update(str(tuple(tensor.shape)).encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
@@ -49,12 +52,12 @@ def _save(path: Path, env: np.ndarray) -> None:
 
 
 @torch.no_grad()
-def build_env_cache(foundation: nn.Module, dataset: CacheDataset, folder: Path, rank: int = 0,
+def build_env_cache(foundation: FoundationModel, dataset: CacheDataset, folder: Path, rank: int = 0,
                     world_size: int = 1) -> int:
     """Write the T_env of every sample of ``dataset`` missing from ``folder`` (rank r of W takes every W-th);
-    returns how many this process wrote. The foundation must be in eval mode (it is frozen)."""
-    if foundation.training:
-        raise RuntimeError("build_env_cache: the foundation must be in eval mode (a frozen foundation)")
+    returns how many this process wrote. The environment encoder must be in eval mode (it is frozen)."""
+    if any(m.training for m in foundation.env_modules()):
+        raise RuntimeError("build_env_cache: the environment encoder must be in eval mode (frozen)")
     missing = [i for i, f in enumerate(dataset.files) if not env_file(folder, f).is_file()][rank::world_size]
     for start in range(0, len(missing), BUILD_BATCH):
         chunk: Sequence[int] = missing[start:start + BUILD_BATCH]

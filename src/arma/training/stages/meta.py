@@ -24,7 +24,7 @@ from torch import Tensor
 from arma.labels.meta_action import MetaAction
 from arma.metrics.decision import MANEUVERS
 from arma.models.config import ModelConfigError
-from arma.models.foundation import FoundationModel
+from arma.models.foundation import ENV_MODULES, FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
 from arma.training.collate import TrainBatch
 from arma.training.env_cache import build_env_cache, env_folder, weights_digest
@@ -52,6 +52,15 @@ def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
     return near.reshape(b, n, t) > 0
 
 
+def weighted_cross_entropy(logits: Tensor, target: Tensor, weight: Tensor) -> Tensor:
+    """Σ w·CE / Σ w over entries with ``target >= 0``. logits [..., C], target and weight [...]."""
+    keep = target >= 0
+    if not keep.any():
+        return logits.sum() * 0.0
+    ce = F.cross_entropy(logits[keep], target[keep], reduction="none")  # [M]
+    return (weight[keep] * ce).sum() / weight[keep].sum()
+
+
 def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
     """The counterfactual meta-actions of the control signal: every labelled frame keep lane, and each agent's
     sequence taken from the next agent of its scene (agents rolled by one; keep lane where that one has none).
@@ -63,6 +72,10 @@ def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
     return {"keep_lane": keep, "shuffled": shuffled}
 
 
+def _contains(module: torch.nn.Module, sub: torch.nn.Module) -> bool:
+    return any(m is sub for m in module.modules())
+
+
 class MetaStage(StageBase):
     """Foundation + predictor + injector. Staged (`stage=meta`): init from a foundation, foundation frozen.
     Joint (`stage=joint`): the same network, all of it trained from scratch."""
@@ -72,11 +85,15 @@ class MetaStage(StageBase):
     def __init__(self, model: Mapping[str, Any], optimizer: Callable[..., torch.optim.Optimizer],
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
-                 freeze: Sequence[str] = (), name: str = "", env_cache: bool = False) -> None:
+                 freeze: Sequence[str] = (), name: str = "", env_cache: bool = False,
+                 onset_weight: float = 1.0) -> None:
         self.env_cache = bool(env_cache)
         if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
             raise UserError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
+        if not isinstance(onset_weight, (int, float)) or onset_weight < 1:
+            raise UserError(f"stage.onset_weight={onset_weight!r}: must be a number >= 1 (1: every frame alike)")
         self.action_loss_weight = float(action_loss_weight)
+        self.onset_weight = float(onset_weight)
         super().__init__(model, optimizer, scheduler, scheduler_interval, init, freeze, name)
 
     def build(self) -> None:
@@ -87,8 +104,7 @@ class MetaStage(StageBase):
     @property
     def env_frozen(self) -> bool:
         """Whether nothing before the temporal layers trains (then T_env is computed without autograd)."""
-        f = self.foundation
-        return not any(p.requires_grad for m in (f.agent_encoder, f.map_encoder, f.fusion) for p in m.parameters())
+        return not any(p.requires_grad for m in self.foundation.env_modules() for p in m.parameters())
 
     def encode_env(self, batch: TrainBatch) -> Tensor:
         """T_env [B, N, T, D]: read from the batch when a T_env cache supplies it, else computed (without autograd
@@ -102,12 +118,13 @@ class MetaStage(StageBase):
         """``stage.env_cache=true``: build (or find) the T_env cache of the fit's splits, and read from it."""
         if not self.env_cache:
             return
-        if not self.env_frozen or self.foundation not in self.frozen:
-            raise ModelConfigError("stage.env_cache=true needs a frozen foundation (stage=meta: freeze: "
-                                   "[foundation]); a trained environment encoder changes T_env at every step")
+        env = self.foundation.env_modules()
+        if not self.env_frozen or not all(any(_contains(f, m) for f in self.frozen) for m in env):
+            raise ModelConfigError("stage.env_cache=true needs a frozen environment encoder (stage=meta: freeze: "
+                                   f"[foundation], or {['foundation.' + n for n in ENV_MODULES]}); a trained "
+                                   "environment encoder changes T_env at every step")
         datasets = getattr(self.trainer.datamodule, "datasets", {})
-        self.foundation.eval()  # frozen: it stays in eval mode for the whole fit (StageBase.train)
-        digest = weights_digest(self.foundation)
+        digest = weights_digest(*env)
         for dataset in datasets.values():
             folder = env_folder(dataset, digest)
             build_env_cache(self.foundation, dataset, folder, self.global_rank, self.trainer.world_size)
@@ -132,7 +149,11 @@ class MetaStage(StageBase):
         tokens = token_target(batch)
         action_loss, count = masked_cross_entropy(token_logits, tokens)
         meta_loss, _ = masked_cross_entropy(meta_logits, meta_target)
-        loss = meta_loss + self.action_loss_weight * action_loss
+        fitted = action_loss
+        if self.onset_weight != 1.0:
+            weight = 1.0 + (self.onset_weight - 1.0) * near_maneuver_onsets(injected, CONTROL_WINDOW).float()
+            fitted = weighted_cross_entropy(token_logits, tokens, weight)
+        loss = meta_loss + self.action_loss_weight * fitted
         return StepOutput(losses={"loss": loss, "action_loss": action_loss, "meta_loss": meta_loss},
                           agent_frames=int(count), token_logits=token_logits, token_target=tokens,
                           meta_logits=meta_logits, meta_target=meta_target, env=env)
