@@ -8,6 +8,7 @@ import json
 import logging
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -94,6 +95,27 @@ def test_the_learning_curve_of_a_resumed_run_keeps_every_session(tmp_path: Path)
     rows = snapshot.merged_rows(old, new)
     assert [(r["step"], r.get("val/loss"), r.get("train/loss")) for r in rows] == [
         ("24", None, "3.0"), ("249", "1.75", None), ("274", None, "1.5")]
+
+
+def test_the_release_curve_extrapolates_a_log_linear_rise_and_draws_it(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("curve", ROOT / "scripts" / "release_curve.py")
+    curve = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(curve)
+    steps = [249, 499, 999, 1999]
+    csv_path = tmp_path / "run-metrics.csv"
+    csv_path.write_text("step,time/elapsed_s,train/loss,val/token_acc\n24,,3.0,\n" + "".join(
+        f"{s},{s * 2.0},,{0.4 + 0.02 * np.log(s)}\n" for s in steps))
+    got, values, elapsed = curve.read_curve(csv_path, "val/token_acc")
+    assert got.tolist() == steps and elapsed.tolist() == [s * 2.0 for s in steps]  # the train-only row left out
+    a, b = curve.log_fit(got, values, 5)
+    assert a == pytest.approx(0.4) and b == pytest.approx(0.02)
+    lines = curve.draw(tmp_path / "c.png", [csv_path], ["val/token_acc"], {"val/token_acc": 0.6}, 8000, 2, 5)
+    assert (tmp_path / "c.png").stat().st_size > 0
+    assert f"{0.4 + 0.02 * np.log(8000):.4f}" in lines[1] and "2.22 core-hours" in lines[0]  # 3998 s × 2 cores
+    with pytest.raises(SystemExit, match="no row logs 'val/x'"):
+        curve.read_curve(csv_path, "val/x")
 
 
 def test_a_release_foundation_starts_a_staged_run_and_a_wrong_size_lists_the_keys(
