@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,9 +16,12 @@ from arma.data.split import SUCCESS, iter_scenes, read_shard_summary, shard_dir
 from arma.data.womd import write_scenarios
 from arma.data.womd.fixtures import womd_scene
 from arma.data.womd.prepare import check_config, prepare_split
+from arma.data.womd.proto import scenario_pb2
+from arma.data.womd.reader import check_scenario_file
 from arma.data.womd.tfrecord import write_records
 from arma.data.womd.to_proto import scene_to_scenario
 from arma.utils.env import without_ddp_env
+from arma.utils.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf" / "data" / "womd.yaml"
@@ -70,24 +74,53 @@ def test_prepare_command_converts_every_split(tmp_path: Path, raw_dir: Path) -> 
 
 def test_missing_raw_dir_fails_at_start(tmp_path: Path) -> None:
     run = _prepare(tmp_path)
-    assert run.returncode != 0 and "data.raw_dir is not set" in run.stderr
-    assert not (tmp_path / "data").exists()
+    assert run.returncode == 2 and run.stderr.startswith("error: data.raw_dir is not set")
+    assert len(run.stderr.strip().splitlines()) == 1 and not (tmp_path / "data").exists()
+
+
+def test_a_file_that_is_not_a_scenario_tfrecord_fails_at_start(tmp_path: Path, raw_dir: Path) -> None:
+    """prepare.py reads the first record of every split file before converting any: a text file under the
+    pattern is named in one line, and nothing is written."""
+    text = raw_dir / "validation" / "validation.tfrecord-00001-of-00002"
+    text.write_text("scenario_id,x,y\n")
+    run = _prepare(tmp_path, f"data.raw_dir={raw_dir}")
+    assert run.returncode == 2 and not (tmp_path / "data").exists()
+    assert run.stderr.strip() == f"error: {text}: not a Scenario TFRecord file (length CRC mismatch (corrupt header))"
+
+
+@pytest.mark.parametrize(("records", "reason"), [
+    ([], "no record (empty file)"),
+    ([scenario_pb2.Scenario(current_time_index=10, sdc_track_index=0).SerializeToString()],
+     "no scenario_id (not a Scenario?)"),
+    ([scenario_pb2.Scenario(scenario_id="a", current_time_index=10, sdc_track_index=0).SerializeToString()],
+     "no timestamps_seconds (not a Scenario?)"),
+    ([b"\x0a\x03abc"], "not a Scenario proto"),
+])
+def test_check_scenario_file_names_the_file_and_the_reason(tmp_path: Path, records: list[bytes],
+                                                           reason: str) -> None:
+    path = tmp_path / "training.tfrecord-00000-of-00001"
+    write_records(path, records, gzip=True)
+    expected = f"{path}: not a Scenario TFRecord file ({reason}"
+    with pytest.raises(UserError, match=f"^{re.escape(expected)}"):
+        check_scenario_file(path)
+    write_scenarios(path, [womd_scene(1)], gzip=True)
+    check_scenario_file(path)
 
 
 def test_check_config_names_the_bad_key(tmp_path: Path, raw_dir: Path) -> None:
     check_config(_cfg(raw_dir, tmp_path))
-    with pytest.raises(ValueError, match="data.raw_dir is not set"):
+    with pytest.raises(UserError, match="data.raw_dir is not set"):
         check_config(_cfg(None, tmp_path))
-    with pytest.raises(ValueError, match="data.raw_dir=.* is not a directory"):
+    with pytest.raises(UserError, match="data.raw_dir=.* is not a directory"):
         check_config(_cfg(tmp_path / "nope", tmp_path))
     for shard in ("2/2", "1", "a/b", "-1/3"):
-        with pytest.raises(ValueError, match="data.shard="):
+        with pytest.raises(UserError, match="data.shard="):
             check_config(_cfg(raw_dir, tmp_path, shard=shard))
-    with pytest.raises(ValueError, match="data.on_error='ignore'"):
+    with pytest.raises(UserError, match="data.on_error='ignore'"):
         check_config(_cfg(raw_dir, tmp_path, on_error="ignore"))
     cfg = _cfg(raw_dir, tmp_path)
     cfg.data.splits.train.pattern = "training/none*"
-    with pytest.raises(ValueError, match="data.splits.train.pattern='training/none\\*' matches no file"):
+    with pytest.raises(UserError, match="data.splits.train.pattern='training/none\\*' matches no file"):
         check_config(cfg)
 
 

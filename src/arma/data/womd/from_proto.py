@@ -33,7 +33,7 @@ TYPE_OFFSET = {"lane": 0, "road_line": ROAD_LINE_OFFSET, "road_edge": ROAD_EDGE_
 # Scene state channels x, y, z, heading, vx, vy, length, width, height from wire.STATE columns.
 _STATE_COLUMNS = [0, 1, 2, 6, 7, 8, 3, 4, 5]
 _VALID_COLUMN = 9
-_REQUIRED = ("scenario_id", "current_time_index", "sdc_track_index")
+REQUIRED_FIELDS = ("scenario_id", "current_time_index", "sdc_track_index")
 DANGLING_FIELDS = ("map_entry", "map_exit", "map_left", "map_right", "map_stop_lanes", "signal_lane_id",
                    "objects_of_interest", "empty_map_features")
 
@@ -58,7 +58,7 @@ class Converted:
 def scenario_to_scene(proto: scenario_pb2.Scenario) -> Converted:
     """Convert one Scenario (not validated: see :func:`arma.data.womd.reader.read_scenarios`)."""
     dangling = dict.fromkeys(DANGLING_FIELDS, 0)
-    for name in _REQUIRED:
+    for name in REQUIRED_FIELDS:
         if not proto.HasField(name):
             raise ConversionError(name, "not set (not a Scenario?)")
     timestamps = np.asarray(proto.timestamps_seconds, np.float64)  # [T]

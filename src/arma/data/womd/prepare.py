@@ -18,7 +18,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from arma.data.parallel import run_jobs
 from arma.data.split import ShardWriter, read_shard_summary, shard_dir, shard_done
-from arma.data.womd.reader import ON_ERROR, ReadReport, read_scenarios
+from arma.data.womd.reader import ON_ERROR, ReadReport, check_scenario_file, read_scenarios
+from arma.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +41,8 @@ def parse_shard(value: object) -> tuple[int, int]:
         i, n = int(parts[0]), int(parts[1])
         if 0 <= i < n:
             return i, n
-    raise ValueError(f"data.shard={value!r} must be 'i/n' with 0 <= i < n (this machine takes the files with "
-                     "index % n == i)")
+    raise UserError(f"data.shard={value!r} must be 'i/n' with 0 <= i < n (this machine takes the files with "
+                    "index % n == i)")
 
 
 def split_files(cfg: DictConfig, split: str) -> list[Path]:
@@ -50,25 +51,28 @@ def split_files(cfg: DictConfig, split: str) -> list[Path]:
 
 
 def check_config(cfg: DictConfig) -> None:
-    """Fail at start, naming the key: missing raw_dir, bad shard or on_error, a split without files."""
+    """Fail at start, naming the key or the file: missing raw_dir, bad shard or on_error, a split without files, a
+    file that is not a Scenario TFRecord (its first record is read)."""
     data = cfg.data
     if OmegaConf.is_missing(data, "raw_dir") or not data.get("raw_dir"):
-        raise ValueError("data.raw_dir is not set: pass data.raw_dir=/path/to/womd/scenario (the folder "
-                         "holding training/, validation/, testing/)")
+        raise UserError("data.raw_dir is not set: pass data.raw_dir=/path/to/womd/scenario (the folder "
+                        "holding training/, validation/, testing/)")
     if not Path(data.raw_dir).is_dir():
-        raise ValueError(f"data.raw_dir={data.raw_dir!r} is not a directory")
+        raise UserError(f"data.raw_dir={data.raw_dir!r} is not a directory")
     parse_shard(data.get("shard", "0/1"))
     if data.get("on_error", "raise") not in ON_ERROR:
-        raise ValueError(f"data.on_error={data.get('on_error')!r} must be one of {list(ON_ERROR)}")
+        raise UserError(f"data.on_error={data.get('on_error')!r} must be one of {list(ON_ERROR)}")
     if not data.get("splits"):
-        raise ValueError("data.splits is empty")
+        raise UserError("data.splits is empty")
     for split in data.splits:
         pattern = data.splits[split].get("pattern")
         if not pattern:
-            raise ValueError(f"data.splits.{split}.pattern is not set")
+            raise UserError(f"data.splits.{split}.pattern is not set")
         if not split_files(cfg, split):
-            raise ValueError(f"data.splits.{split}.pattern={pattern!r} matches no file under {data.raw_dir} "
-                             f"(drop the split with ~data.splits.{split})")
+            raise UserError(f"data.splits.{split}.pattern={pattern!r} matches no file under {data.raw_dir} "
+                            f"(drop the split with ~data.splits.{split})")
+        for path in split_files(cfg, split):
+            check_scenario_file(path)
 
 
 def prepare_split(cfg: DictConfig, split: str, out_dir: str | Path) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,9 +20,16 @@ from google.protobuf.message import DecodeError
 
 from arma.data.codes import is_road_edge
 from arma.data.scene import Scene, SceneError
-from arma.data.womd.from_proto import DANGLING_FIELDS, ConversionError, Converted, scenario_to_scene
+from arma.data.womd.from_proto import (
+    DANGLING_FIELDS,
+    REQUIRED_FIELDS,
+    ConversionError,
+    Converted,
+    scenario_to_scene,
+)
 from arma.data.womd.proto import scenario_pb2
 from arma.data.womd.tfrecord import RecordError, iter_records
+from arma.utils.errors import UserError
 
 ON_ERROR = ("raise", "skip")
 # Scenario ids become file names of prepared shards.
@@ -72,6 +80,24 @@ def read_scenarios(path: str | os.PathLike, on_error: str = "raise",
             continue
         report.accept(converted)
         yield converted.scene
+
+
+def check_scenario_file(path: str | os.PathLike) -> None:
+    """Raise :class:`UserError` naming ``path`` unless its first record is framed as a TFRecord and parses as a
+    Scenario with its required fields (a cheap check at start; the records are checked one by one later)."""
+    try:
+        with closing(iter_records(path)) as records:
+            first = next(records, None)
+        if first is None:
+            raise RecordError(path, 0, "no record (empty file)")
+        proto = parse_scenario(path, *first)
+        missing = [name for name in REQUIRED_FIELDS if not proto.HasField(name)]
+        if missing or not proto.timestamps_seconds:
+            raise RecordError(path, 0, f"no {(missing or ['timestamps_seconds'])[0]} (not a Scenario?)")
+    except RecordError as err:
+        raise UserError(f"{path}: not a Scenario TFRecord file ({err.reason})") from None
+    except OSError as err:
+        raise UserError(f"{path}: cannot be read ({err})") from None
 
 
 def parse_scenario(path: str | os.PathLike, index: int, data: bytes) -> scenario_pb2.Scenario:
