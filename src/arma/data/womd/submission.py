@@ -13,7 +13,7 @@ import dataclasses
 import os
 import re
 import tarfile
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -202,3 +202,35 @@ def _varint(value: int) -> bytes:
         value >>= 7
     out.append(value)
     return bytes(out)
+
+
+def check_submission(paths: Sequence[str | os.PathLike], scenes: Mapping[str, Scene],
+                     num_rollouts: int = NUM_ROLLOUTS) -> int:
+    """Validate submission shards against the scenarios they simulate: each shard's metadata, every scenario of
+    ``scenes`` at most once, exactly its objects valid at the current frame, ``num_rollouts`` rollouts of 80 steps.
+    Raises ValueError naming the shard and the scenario; returns the number of scenarios."""
+    seen: set[str] = set()
+    for path in paths:
+        shard = read_submission(path)
+        try:
+            SubmissionMetadata(**{f.name: getattr(shard, f.name) for f in dataclasses.fields(SubmissionMetadata)}
+                               ).check()
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
+        for proto in shard.scenario_rollouts:
+            try:
+                rollouts = Rollouts.from_proto(proto)
+            except ValueError as err:
+                raise ValueError(f"{path}: {err}") from None
+            sid = rollouts.scenario_id
+            if sid not in scenes or sid in seen:
+                raise ValueError(f"{path}: scenario {sid!r} " + ("twice" if sid in seen else "is not in the split"))
+            seen.add(sid)
+            expected = np.sort(submission_object_ids(scenes[sid]))
+            if not np.array_equal(np.sort(rollouts.object_id), expected):
+                raise ValueError(f"{path}: scenario {sid!r}: objects {sorted(rollouts.object_id.tolist())} are not "
+                                 f"those valid at the current frame {expected.tolist()}")
+            if rollouts.num_rollouts != num_rollouts:
+                raise ValueError(f"{path}: scenario {sid!r}: {rollouts.num_rollouts} rollouts, expected "
+                                 f"{num_rollouts}")
+    return len(seen)
