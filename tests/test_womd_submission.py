@@ -9,11 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from arma.data.scene import Scene
 from arma.data.womd.fixtures import womd_scene
 from arma.data.womd.proto import sim_agents_submission_pb2 as pb
 from arma.data.womd.submission import (
     Rollouts,
     SubmissionMetadata,
+    check_submission,
     package_submission,
     read_rollouts,
     read_submission,
@@ -96,3 +98,34 @@ def test_package(tmp_path: Path) -> None:
     tar = package_submission(paths, tmp_path / "submission.tar.gz")
     with tarfile.open(tar) as t:
         assert sorted(t.getnames()) == [p.name for p in paths]
+
+
+def _scene_rollouts(scene_seed: int, num_rollouts: int = 32) -> tuple[Scene, Rollouts]:
+    scene = womd_scene(scene_seed)
+    ids = submission_object_ids(scene)
+    x, y, z, h = np.zeros((4, num_rollouts, ids.size, 80), np.float32)
+    return scene, Rollouts(scene.scenario_id, ids[::-1].copy(), x, y, z, h)
+
+
+def test_check_submission_accepts_a_sound_one_and_names_each_fault(tmp_path: Path) -> None:
+    (a, ra), (b, rb) = _scene_rollouts(1), _scene_rollouts(2)
+    scenes = {s.scenario_id: s for s in (a, b)}
+    paths = write_submission(tmp_path / "ok" / "arma", [ra, rb], META, num_shards=2)
+    assert check_submission(paths, scenes) == 2
+    assert check_submission(paths[:1], scenes) == 1
+    faults = {
+        "twice": ([ra, ra], f"scenario {a.scenario_id!r} twice"),
+        "unknown": ([replace(ra, scenario_id="other")], "scenario 'other' is not in the split"),
+        "objects": ([replace(ra, object_id=ra.object_id + 10_000)], "are not those valid at the current frame"),
+        "rollouts": ([_scene_rollouts(1, num_rollouts=8)[1]], "8 rollouts, expected 32"),
+    }
+    for name, (items, match) in faults.items():
+        bad = write_submission(tmp_path / name / "arma", items, META)
+        with pytest.raises(ValueError, match=match) as err:
+            check_submission(bad, scenes)
+        assert str(err.value).startswith(f"{bad[0]}: ")
+    shard = read_submission(paths[0])
+    shard.account_name = ""
+    (tmp_path / "meta.binproto").write_bytes(shard.SerializeToString())
+    with pytest.raises(ValueError, match="account_name is required"):
+        check_submission([tmp_path / "meta.binproto"], scenes)
