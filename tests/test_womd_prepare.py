@@ -18,6 +18,7 @@ from arma.data.womd.fixtures import womd_scene
 from arma.data.womd.prepare import check_config, prepare_split
 from arma.data.womd.proto import scenario_pb2
 from arma.data.womd.reader import check_scenario_file
+from arma.data.womd.rehearsal import history_only
 from arma.data.womd.tfrecord import write_records
 from arma.data.womd.to_proto import scene_to_scenario
 from arma.utils.env import without_ddp_env
@@ -105,6 +106,22 @@ def test_check_scenario_file_names_the_file_and_the_reason(tmp_path: Path, recor
         check_scenario_file(path)
     write_scenarios(path, [womd_scene(1)], gzip=True)
     check_scenario_file(path)
+
+
+def test_a_history_only_split_is_refused_while_the_cache_is_built(tmp_path: Path, raw_dir: Path) -> None:
+    """WOMD's testing files end at the current frame: the training cache cannot label them, so check_config names
+    the split and the file at start; without the cache they convert."""
+    test = raw_dir / "testing" / "testing.tfrecord-00000-of-00001"
+    write_scenarios(test, [history_only(womd_scene(200))])
+    cfg = _cfg(raw_dir, tmp_path)
+    cfg.preprocess = {"enabled": True}
+    with pytest.raises(UserError, match=f"^data.splits.test: {re.escape(str(test))} holds no frame after the current"):
+        check_config(cfg)
+    cfg.preprocess.enabled = False
+    check_config(cfg)
+    out = tmp_path / "data" / "womd" / "test"
+    assert prepare_split(cfg, "test", out)["scenes"] == 1
+    assert next(iter_scenes(out, validate=True)).num_steps == womd_scene(200).current_index + 1
 
 
 def test_check_config_names_the_bad_key(tmp_path: Path, raw_dir: Path) -> None:

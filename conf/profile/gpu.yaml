@@ -3,7 +3,10 @@
 # SLURM: python pipeline.py -m --config-dir sweeps +table=table2 profile=gpu hydra/launcher=slurm
 name: gpu
 data: womd
-prepare: [data=womd]
+# WOMD's testing split is history only (its future is hidden): the training cache cannot label it and no
+# evaluation of the tables reads it, so it is left out (prepare it alone: python prepare.py data=womd
+# data.raw_dir=... '~data.splits.train' '~data.splits.val' preprocess.enabled=false).
+prepare: [data=womd, "~data.splits.test"]
 train: [experiment=paper]
 variant_train:
   regression: [experiment=paper]

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from arma.data.parallel import run_jobs
 from arma.data.split import ShardWriter, read_shard_summary, shard_dir, shard_done
+from arma.data.womd.proto import scenario_pb2
 from arma.data.womd.reader import ON_ERROR, ReadReport, check_scenario_file, read_scenarios
 from arma.utils.errors import UserError
 
@@ -52,7 +53,7 @@ def split_files(cfg: DictConfig, split: str) -> list[Path]:
 
 def check_config(cfg: DictConfig) -> None:
     """Fail at start, naming the key or the file: missing raw_dir, bad shard or on_error, a split without files, a
-    file that is not a Scenario TFRecord (its first record is read)."""
+    file that is not a Scenario TFRecord (its first record is read), a history-only file when the cache is built."""
     data = cfg.data
     if OmegaConf.is_missing(data, "raw_dir") or not data.get("raw_dir"):
         raise UserError("data.raw_dir is not set: pass data.raw_dir=/path/to/womd/scenario (the folder "
@@ -72,7 +73,17 @@ def check_config(cfg: DictConfig) -> None:
             raise UserError(f"data.splits.{split}.pattern={pattern!r} matches no file under {data.raw_dir} "
                             f"(drop the split with ~data.splits.{split})")
         for path in split_files(cfg, split):
-            check_scenario_file(path)
+            _check_future(cfg, split, path, check_scenario_file(path))
+
+
+def _check_future(cfg: DictConfig, split: str, path: Path, first: scenario_pb2.Scenario) -> None:
+    """A history-only file (WOMD's testing split: 1 s, no future) cannot feed the training cache, which labels the
+    future: refuse it at start, naming the split and the file, instead of failing in the cache."""
+    if OmegaConf.select(cfg, "preprocess.enabled", default=False) and \
+            len(first.timestamps_seconds) <= first.current_time_index + 1:
+        raise UserError(f"data.splits.{split}: {path} holds no frame after the current one (WOMD's testing split is "
+                        f"history only) and the training cache (preprocess.enabled) labels the future: drop the split "
+                        f"with ~data.splits.{split}, or prepare it alone with preprocess.enabled=false")
 
 
 def prepare_split(cfg: DictConfig, split: str, out_dir: str | Path) -> dict[str, Any]:

@@ -82,9 +82,10 @@ def read_scenarios(path: str | os.PathLike, on_error: str = "raise",
         yield converted.scene
 
 
-def check_scenario_file(path: str | os.PathLike) -> None:
-    """Raise :class:`UserError` naming ``path`` unless its first record is framed as a TFRecord and parses as a
-    Scenario with its required fields (a cheap check at start; the records are checked one by one later)."""
+def check_scenario_file(path: str | os.PathLike) -> scenario_pb2.Scenario:
+    """The first Scenario of ``path``; raises :class:`UserError` naming the file unless that record is framed as a
+    TFRecord and parses as a Scenario with its required fields (a cheap check at start; the records are checked one
+    by one when converted)."""
     try:
         with closing(iter_records(path)) as records:
             first = next(records, None)
@@ -94,6 +95,7 @@ def check_scenario_file(path: str | os.PathLike) -> None:
         missing = [name for name in REQUIRED_FIELDS if not proto.HasField(name)]
         if missing or not proto.timestamps_seconds:
             raise RecordError(path, 0, f"no {(missing or ['timestamps_seconds'])[0]} (not a Scenario?)")
+        return proto
     except RecordError as err:
         raise UserError(f"{path}: not a Scenario TFRecord file ({err.reason})") from None
     except OSError as err:

@@ -1,7 +1,8 @@
 """A WOMD-format rehearsal dataset from prepared SUMO scenes: Scenario TFRecords laid out as WOMD's
 ``scenario/`` folder (``training/training.tfrecord-00000-of-00004``, ``validation/...``, ``testing/...``), some files
 gzip-compressed, 16-hex-digit scenario ids, object ids drawn like WOMD's, none of the SUMO ``extras`` (no simulator
-truth), so that ``prepare.py data=womd`` and everything after it run on the WOMD path without WOMD.
+truth), the testing split history only (1 s and the current frame, as WOMD's hides the future), so that
+``prepare.py data=womd`` and everything after it run on the WOMD path without WOMD.
 
 Written by :func:`write_rehearsal` (``scripts/make_womd_rehearsal.py OUT_DIR``)."""
 
@@ -25,6 +26,7 @@ from arma.utils.errors import MissingInputError
 
 # SUMO split -> (WOMD folder and file stem, files it is written to).
 SPLITS: Mapping[str, tuple[str, int]] = {"train": ("training", 4), "val": ("validation", 3), "test": ("testing", 2)}
+HISTORY_ONLY = ("testing",)  # WOMD folders whose scenarios end at the current frame
 MAX_OBJECT_ID = 4000  # WOMD object ids are small positive ints (track ids of one segment)
 MANIFEST = "rehearsal.json"
 
@@ -44,6 +46,13 @@ def as_womd(scene: Scene) -> Scene:
     return dataclasses.replace(scene, scenario_id=scenario_id, agent_id=ids, extras={DIFFICULTY_KEY: difficulty})
 
 
+def history_only(scene: Scene) -> Scene:
+    """``scene`` cut after its current frame, as WOMD's testing scenarios are (the future hidden)."""
+    end = scene.current_index + 1
+    return dataclasses.replace(scene, timestamps=scene.timestamps[:end], agent_state=scene.agent_state[:, :end],
+                               agent_valid=scene.agent_valid[:, :end], signal_state=scene.signal_state[:end])
+
+
 def file_name(folder: str, index: int, count: int) -> str:
     """WOMD's file name, e.g. ``training.tfrecord-00001-of-00004``."""
     return f"{folder}.tfrecord-{index:05d}-of-{count:05d}"
@@ -52,10 +61,11 @@ def file_name(folder: str, index: int, count: int) -> str:
 def write_split(scenes: list[Scene], out_dir: Path, folder: str, files: int) -> list[dict[str, Any]]:
     """The scenes spread over ``files`` files of ``out_dir/folder``; odd-numbered files gzip-compressed."""
     bounds = np.linspace(0, len(scenes), files + 1).round().astype(int)  # [files+1]
+    cut = history_only if folder in HISTORY_ONLY else (lambda scene: scene)
     written = []
     for i in range(files):
         path = out_dir / folder / file_name(folder, i, files)
-        part = [as_womd(s) for s in scenes[bounds[i]:bounds[i + 1]]]
+        part = [cut(as_womd(s)) for s in scenes[bounds[i]:bounds[i + 1]]]
         count = write_scenarios(path, part, gzip=i % 2 == 1)
         written.append({"file": str(path.relative_to(out_dir)), "scenes": count, "gzip": i % 2 == 1})
     return written
