@@ -24,7 +24,7 @@ variants:
   meta_nohist: {train: [stage=meta, model.hist_ma=false], needs: foundation}
   joint: {train: [stage=joint]}                                                # AR + AR, HistMA, joint
   joint_nohist: {train: [stage=joint, model.hist_ma=false]}
-  long_interval: {train: [stage=long_interval]}                                # AR + LI
+  long_interval: {train: [stage=long_interval], needs: foundation}             # AR + LI, staged on a frozen foundation
   regression: {train: [model=regression, stage=regression]}                    # Reg + LI
   # The control rows (sweeps/table/control.yaml): no training, scored as evaluate.py ckpt=<replay>.
   log: {replay: log}                                                           # the logged futures
