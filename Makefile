@@ -12,6 +12,15 @@ PROFILE ?= cpu
 DEMO := outputs/paper/demo
 PAPER = outputs/paper/$(PROFILE)
 DEMO_INJECT := 'inject=[{agent: ego, frame: 10, action: left_lane_change, frames: 30}]'
+# PROFILE=womd_rehearsal: the WOMD-format rehearsal dataset (scripts/make_womd_rehearsal.py) and its prepared data
+# live here, outside the project; the chain checks its submission against the rehearsal's validation files at the end.
+WOMD_REHEARSAL ?= /tmp/arma-womd-rehearsal
+ifeq ($(PROFILE),womd_rehearsal)
+export ARMA_WOMD_REHEARSAL := $(WOMD_REHEARSAL)
+PAPER_DATA := $(BIN)/python scripts/make_womd_rehearsal.py $(WOMD_REHEARSAL)
+PAPER_ARGS := paths.data_dir=$(WOMD_REHEARSAL)/data
+PAPER_CHECK := $(BIN)/python scripts/check_submission.py $(PAPER)/eval/realism --raw $(WOMD_REHEARSAL)/scenario/validation
+endif
 
 .PHONY: demo paper data test venv bench lint docs clean-venv
 
@@ -34,14 +43,16 @@ demo: $(STAMP)
 	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"
 
 # Every paper table (sweeps/table/*.yaml) on the default SUMO data in the CPU profile (PROFILE=gpu: the paper's
-# settings on WOMD): the data and the shared foundation first, then the four sweeps; resumable: finished runs
-# are skipped.
+# settings on WOMD; PROFILE=womd_rehearsal: that chain on a WOMD-format rehearsal dataset made here, on 2 cores):
+# the data and the shared foundation first, then the four sweeps; resumable: finished runs are skipped.
 paper: $(STAMP)
-	$(BIN)/python pipeline.py profile=$(PROFILE) variant=foundation 'evals=[]' hydra.run.dir=$(PAPER)/pipeline
+	$(PAPER_DATA)
+	$(BIN)/python pipeline.py profile=$(PROFILE) variant=foundation 'evals=[]' $(PAPER_ARGS) hydra.run.dir=$(PAPER)/pipeline
 	@for t in table1 table2 table3 table4 control; do \
-		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) prepare=false \
+		$(BIN)/python pipeline.py -m --config-dir sweeps +table=$$t profile=$(PROFILE) prepare=false $(PAPER_ARGS) \
 			hydra.sweep.dir=$(PAPER)/sweeps/$$t || exit 1; done
 	$(BIN)/python tables.py profile=$(PROFILE) hydra.run.dir=$(PAPER)/tables/hydra
+	$(PAPER_CHECK)
 	@echo "paper done: tables $(PAPER)/tables/tables.md (.tex, .json)"
 
 # The full default dataset (data/sumo) alone.

@@ -58,6 +58,7 @@ class BuiltTable:
     columns: tuple[Column, ...]
     rows: list[BuiltRow]
     notes: list[str] = field(default_factory=list)
+    data: str = ""                    # the dataset (data.name) of every run behind the table
 
 
 def _value(run: EvalRun, key: str) -> float | None:
@@ -97,7 +98,7 @@ def build_table(spec: Table, found: Found, data: str) -> BuiltTable:
         runs = _runs(found, spec.task, row.kind, data)
         rows.append(BuiltRow(row.label, {c.key: _cell(runs, c.key, spec.task) for c in spec.columns},
                              dict(row.paper), [str(r.path) for r in runs]))
-    return BuiltTable(spec.name, spec.title, spec.label_headers, spec.columns, rows, _notes(found, spec.task))
+    return BuiltTable(spec.name, spec.title, spec.label_headers, spec.columns, rows, _notes(found, spec.task), data)
 
 
 def build_per_class(spec: PerClassTable, found: Found, data: str) -> BuiltTable:
@@ -116,7 +117,7 @@ def build_per_class(spec: PerClassTable, found: Found, data: str) -> BuiltTable:
                              {"with": paper_with, "without": paper_without,
                               "delta": round(paper_without - paper_with, 3)},
                              [str(r.path) for r in (*with_runs, *without_runs)]))
-    return BuiltTable(spec.name, spec.title, ("Meta-Action Type",), columns, rows, _notes(found, "decision"))
+    return BuiltTable(spec.name, spec.title, ("Meta-Action Type",), columns, rows, _notes(found, "decision"), data)
 
 
 def _notes(found: Found, task: str) -> list[str]:
@@ -178,7 +179,7 @@ def latex(table: BuiltTable) -> str:
 
 
 def as_json(table: BuiltTable) -> dict[str, Any]:
-    return {"name": table.name, "title": table.title, "notes": table.notes,
+    return {"name": table.name, "title": table.title, "data": table.data, "notes": table.notes,
             "rows": [{"label": list(r.label), "sources": r.sources, "paper": r.paper,
                       "cells": {k: {"mean": c.mean, "std": c.std, "runs": c.runs, "scenes": c.scenes,
                                     "interval": None if c.interval is None else [c.interval.low, c.interval.high]}
@@ -188,7 +189,9 @@ def as_json(table: BuiltTable) -> dict[str, Any]:
 def write_tables(tables: Sequence[BuiltTable], out: Path, root: Path, caption: str | None = None) -> dict[str, Path]:
     """tables.md, tables.tex and tables.json under ``out`` (written atomically); ``caption`` goes under the title."""
     note = f"**{caption}**\n\n" if caption else ""
-    md = f"# Tables from the runs under `{root}`\n\n{note}" + "\n".join(markdown(t) for t in tables)
+    data = sorted({t.data for t in tables if t.data})
+    where = f"the {', '.join(f'`{d}`' for d in data)} runs" if data else "the runs"
+    md = f"# Tables from {where} under `{root}`\n\n{note}" + "\n".join(markdown(t) for t in tables)
     tex = "\n".join(latex(t) for t in tables)
     paths = {"md": out / "tables.md", "tex": out / "tables.tex", "json": out / "tables.json"}
     write_bytes_atomic(paths["md"], md.encode())
