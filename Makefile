@@ -62,8 +62,11 @@ data: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
+# Benchmarks that train for an hour or more run by hand (docs/benchmarks.md), not in make bench.
+LONG_BENCH = benchmarks/meta_control.py
 bench: $(STAMP)
-	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in benchmarks/[!_]*.py; do case $$b in $(LONG_BENCH)) continue;; esac; \
+		echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks scripts prepare.py

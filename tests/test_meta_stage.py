@@ -26,10 +26,16 @@ from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset, env_file
 from arma.training.env_cache import build_env_cache, env_folder, weights_digest
-from arma.training.run import build_datamodule
 from arma.training.metrics import masked_cross_entropy
-from arma.training.stages.meta import (CONTROL_WINDOW, LongIntervalStage, MetaStage, near_maneuver_onsets,
-                                     replaced_meta_actions, weighted_cross_entropy)
+from arma.training.run import build_datamodule
+from arma.training.stages.meta import (
+    CONTROL_WINDOW,
+    LongIntervalStage,
+    MetaStage,
+    near_maneuver_onsets,
+    replaced_meta_actions,
+    weighted_cross_entropy,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(d_model=16, num_heads=2, num_env_layers=1, num_time_layers=2, num_meta_layers=1, d_a=825,
@@ -155,8 +161,7 @@ def test_onset_weight_weighs_the_frames_around_maneuver_starts(batch: TrainBatch
         stage = MetaStage(model=TINY, optimizer=lambda params: Adan(params), onset_weight=w).eval()
         with torch.no_grad():
             outs[w] = stage.compute(batch).losses
-    for w, losses in outs.items():
-        assert float(losses["action_loss"]) == pytest.approx(float(outs[1.0]["action_loss"]))
+    assert float(outs[5.0]["action_loss"]) == pytest.approx(float(outs[1.0]["action_loss"]))
     assert float(outs[1.0]["loss"]) == pytest.approx(float(outs[1.0]["meta_loss"] + outs[1.0]["action_loss"]))
     assert abs(float(outs[5.0]["loss"] - outs[1.0]["loss"])) > 1e-4
     with pytest.raises(ValueError, match=r"stage\.onset_weight=0\.5"):

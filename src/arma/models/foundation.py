@@ -16,7 +16,6 @@ from arma.models.fusion import EnvironmentFusion, MapContext
 from arma.models.layers import mlp
 from arma.models.temporal import TemporalStack
 
-
 ENV_MODULES = ("agent_encoder", "map_encoder", "fusion")  # what T_env (encode_env) is computed by
 
 

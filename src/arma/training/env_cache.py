@@ -4,8 +4,9 @@ A staged run trains the predictor and the injector on a frozen foundation in eva
 T_env of a sample never changes during the run. It is computed once per sample, at the start of the fit, and read
 from disk after: one ``.npy`` of float32 [n, T, D] per sample (n: its agents) in ``<split cache>/env-<digest>/``,
 where the digest is of the weights T_env is computed by (another environment encoder gets another folder; a run
-that trains the temporal layers on a frozen environment encoder keeps its folder across a resume). Writes are atomic and a
-file already there is kept, so an interrupted build resumes; every process of a DDP run builds its share.
+that trains the temporal layers on a frozen environment encoder keeps its folder across a resume). Writes are
+atomic and a file already there is kept, so an interrupted build resumes; every process of a DDP run builds its
+share.
 """
 
 from __future__ import annotations
