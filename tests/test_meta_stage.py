@@ -32,6 +32,7 @@ from arma.training.stages.meta import (
     CONTROL_WINDOW,
     LongIntervalStage,
     MetaStage,
+    advance_onsets,
     near_maneuver_onsets,
     replaced_meta_actions,
     weighted_cross_entropy,
@@ -306,6 +307,28 @@ def test_maneuver_onsets_and_replaced_meta_actions() -> None:
     assert replaced["keep_lane"][0, 0].tolist() == [kl] * 20 and replaced["keep_lane"][0, 1, :3].tolist() == [-1] * 3
     assert replaced["shuffled"][0, 0].tolist() == [kl] * 3 + [kl] * 17  # the other agent's, keep lane where none
     assert replaced["shuffled"][0, 1].tolist() == [-1] * 3 + meta[0, 0, 3:].tolist()
+
+
+def test_onset_advance_labels_maneuvers_before_their_motion() -> None:
+    """Each agent's maneuvers start up to K frames earlier, over the keep-lane frames right before them only
+    (stationary frames and an earlier maneuver stay); every advance 0 .. K occurs; the rest is unchanged."""
+    kl, llc, tl, st = (int(a) for a in (MetaAction.KEEP_LANE, MetaAction.LEFT_LANE_CHANGE, MetaAction.TURN_LEFT,
+                                        MetaAction.STATIONARY))
+    rows = [[kl] * 6 + [llc] * 4 + [kl] * 2, [st] * 4 + [kl] + [tl] * 3 + [llc] * 2 + [kl] * 2, [-1] * 2 + [kl] * 10]
+    meta = torch.tensor([rows] * 64)  # [64, 3, 12]: 64 draws of the same agents
+    out = advance_onsets(meta, 3, torch.Generator().manual_seed(0))
+    changed = out != meta
+    assert not changed[:, 2].any()  # no maneuver, nothing moves
+    first = out[:, 0].eq(llc).int().argmax(-1)  # where agent 0's lane change now starts
+    assert set(first.tolist()) == {3, 4, 5, 6} and torch.equal(out[:, 0, 6:], meta[:, 0, 6:])
+    assert all(out[b, 0, int(f):6].eq(llc).all() for b, f in enumerate(first))  # one block up to the start
+    assert changed[:, 1].sum(-1).max() == 1 and changed[:, 1, :4].sum() == 0  # 1 keep-lane frame, then stationary
+    assert out[:, 1, 4].eq(tl).any() and torch.equal(out[:, 1, 5:], meta[:, 1, 5:])  # LC after the turn stays
+    stage = MetaStage(model=TINY, optimizer=lambda params: Adan(params), onset_advance=5)
+    batch_like = torch.tensor([rows])
+    assert stage.onset_advance == 5 and torch.equal(advance_onsets(batch_like, 0), batch_like)
+    with pytest.raises(ValueError, match=r"stage\.onset_advance=-1"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), onset_advance=-1)
 
 
 def test_env_cache_holds_the_frozen_foundations_encoding(sumo_tiny_root: Path, tmp_path: Path) -> None:

@@ -10,6 +10,8 @@ _target_: arma.training.stages.meta.MetaStage
 action_loss_weight: 1.0        # λ
 onset_weight: 1.0              # action-loss weight of the frames within ±1 s of a maneuver's start (1: the paper's
                                # plain CE; the other frames weigh 1)
+onset_advance: 0               # training only: each agent's maneuvers labelled from up to this many frames before
+                               # their start (over keep lane), as after an injection (0: the labels as they are)
 init:
   ckpt: ${foundation_ckpt}
   required: true               # stop at once, printing the command that trains a foundation, if none is found

@@ -186,6 +186,7 @@ class Stage(TypedDict):
     action_loss_weight: NotRequired[float]
     env_cache: NotRequired[bool]
     onset_weight: NotRequired[float]
+    onset_advance: NotRequired[int]
 
 
 Instances = dict[str, Target | None]  # callbacks / loggers by name; null drops one

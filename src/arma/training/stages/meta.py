@@ -52,6 +52,24 @@ def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
     return near.reshape(b, n, t) > 0
 
 
+def advance_onsets(meta: Tensor, max_frames: int, generator: torch.Generator | None = None) -> Tensor:
+    """Training augmentation (``stage.onset_advance``): each agent's maneuvers are labelled from up to ``max_frames``
+    frames before their start (one draw per agent, uniform in 0 .. max_frames), over the keep-lane frames right
+    before it only. So the predictor and the injector see a maneuver's label before its motion shows, as after
+    an injection. meta [B, N, T] long (-1 ignore) -> [B, N, T]."""
+    codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device)
+    start = torch.isin(meta, codes) & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])  # [B, N, T]
+    keep = meta == int(MetaAction.KEEP_LANE)
+    draw = torch.randint(0, max_frames + 1, meta.shape[:2], generator=generator, device=meta.device)  # [B, N]
+    out, clear = meta.clone(), keep  # clear: frames t .. t + k - 1 all keep lane
+    for k in range(1, min(max_frames, meta.shape[-1] - 1) + 1):
+        ahead = F.pad(start[..., k:], (0, k), value=False)  # a maneuver starts at t + k
+        take = clear & ahead & (draw[..., None] >= k) & (out == meta)  # the nearest start wins
+        out = torch.where(take, F.pad(meta[..., k:], (0, k), value=-1), out)
+        clear = clear & F.pad(keep[..., k:], (0, k), value=False)
+    return out
+
+
 def weighted_cross_entropy(logits: Tensor, target: Tensor, weight: Tensor) -> Tensor:
     """Σ w·CE / Σ w over entries with ``target >= 0``. logits [..., C], target and weight [...]."""
     keep = target >= 0
@@ -86,8 +104,11 @@ class MetaStage(StageBase):
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "", env_cache: bool = False,
-                 onset_weight: float = 1.0) -> None:
+                 onset_weight: float = 1.0, onset_advance: int = 0) -> None:
         self.env_cache = bool(env_cache)
+        if isinstance(onset_advance, bool) or not isinstance(onset_advance, int) or onset_advance < 0:
+            raise UserError(f"stage.onset_advance={onset_advance!r}: must be a whole number of frames >= 0")
+        self.onset_advance = onset_advance
         if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
             raise UserError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
         if not isinstance(onset_weight, (int, float)) or onset_weight < 1:
@@ -132,8 +153,11 @@ class MetaStage(StageBase):
             dataset.env_dir = folder
 
     def meta_inputs(self, batch: TrainBatch) -> tuple[Tensor, Tensor]:
-        """(history fed to the predictor [B, N, T], meta-actions injected [B, N, T]); here both are C."""
+        """(history fed to the predictor [B, N, T], meta-actions injected [B, N, T]); here both are C (in training
+        with its maneuvers' starts moved earlier when ``stage.onset_advance`` > 0)."""
         meta = frame_meta_target(batch)
+        if self.training and self.onset_advance:
+            meta = advance_onsets(meta, self.onset_advance)
         return meta, meta
 
     def predict_meta(self, env: Tensor, history: Tensor, keys: Tensor, batch: TrainBatch) -> tuple[Tensor, Tensor]:
