@@ -1,6 +1,9 @@
 """How much a staged meta model reads the injected meta-action: the teacher-forced control signal of several meta
 stage settings ("arms") trained for the same steps on the same foundation, data and seed.
 
+The onset gain of an ``onset_advance`` arm reads labels moved earlier in training only; its validation, like every
+arm's, reads the labels as they are.
+
 Each arm is one ``train.py experiment=release_meta`` run with the arm's overrides; at every validation it logs
 ``val/control/*`` (``arma.training.stages.meta``): the val token CE with the true meta-actions against the same
 batch with keep lane / another agent's meta-actions injected, overall and within ±1 s of maneuver starts. Printed:
@@ -36,6 +39,7 @@ ARMS = {  # name -> overrides of experiment=release_meta
     "onset5": ["stage.onset_weight=5.0"],
     "temporal": [f"stage.freeze={ENV}"],
     "temporal_onset5": [f"stage.freeze={ENV}", "stage.onset_weight=5.0"],
+    "temporal_onset5_advance10": [f"stage.freeze={ENV}", "stage.onset_weight=5.0", "stage.onset_advance=10"],
 }
 PAPER = "paper"
 DEFAULT_FOUNDATIONS = (ROOT / "release" / "foundation.ckpt", ROOT / "release" / "resume" / "foundation-last.ckpt")
