@@ -250,3 +250,17 @@ def test_notebooks_in_git_carry_no_outputs() -> None:
         for i, cell in enumerate(nb.cells):
             if cell.cell_type == "code":
                 assert cell.outputs == [] and cell.execution_count is None, f"{name} cell {i} has outputs"
+
+
+def test_figures_default_to_the_released_models(tmp_path: Path) -> None:
+    """Without ARMA_RUNS a figure reads release/<kind>.ckpt where it is released, else the make-paper run; with
+    ARMA_RUNS the runs there; ARMA_CKPT_<KIND> wins over both."""
+    (tmp_path / "release").mkdir()
+    (tmp_path / "release" / "meta.ckpt").write_bytes(b"")
+    art = Artefacts.from_env({}, root=tmp_path)
+    assert art.checkpoints["meta"] == tmp_path / "release" / "meta.ckpt"
+    assert art.checkpoints["regression"] == tmp_path / "outputs/paper/cpu/train/regression-s0/checkpoints/last.ckpt"
+    runs = Artefacts.from_env({"ARMA_RUNS": "runs"}, root=tmp_path)
+    assert runs.checkpoints["meta"] == tmp_path / "runs" / "meta-s0" / "checkpoints" / "last.ckpt"
+    one = Artefacts.from_env({"ARMA_CKPT_META": "x.ckpt"}, root=tmp_path)
+    assert one.checkpoints["meta"] == tmp_path / "x.ckpt"

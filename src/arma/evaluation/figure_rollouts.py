@@ -51,6 +51,7 @@ ROOT = Path(__file__).resolve().parents[3]  # the project root (editable install
 RUN_SUFFIX = "-s0"  # the make-paper chain names its runs <variant>-s<seed>
 DEFAULT_RUNS = "outputs/paper/cpu/train"
 DEFAULT_FIG_DIR = "outputs/figures"
+RELEASE_DIR = "release"  # the shipped models, release/<kind>.ckpt (docs/release.md)
 # meta-action name -> the SUMO ego maneuver (scene.extras["sumo_ego_maneuver"]) that performs it
 SUMO_MANEUVERS = {"keep_lane": "keep_lane", "left_lane_change": "lane_change_left",
                   "right_lane_change": "lane_change_right", "turn_left": "turn_left", "turn_right": "turn_right",
@@ -71,12 +72,19 @@ class Artefacts:
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None, root: Path = ROOT) -> Artefacts:
         """ARMA_RUNS, ARMA_DATA_DIR, ARMA_DATA, ARMA_FIG_DIR, ARMA_SCENE and ARMA_CKPT_<KIND> (one checkpoint,
-        e.g. ARMA_CKPT_META); relative paths are taken from the project root."""
+        e.g. ARMA_CKPT_META); relative paths are taken from the project root. A kind's checkpoint is
+        ARMA_CKPT_<KIND>, else its run under ARMA_RUNS when that is set, else the released model
+        (``release/<kind>.ckpt``) when there is one, else its run under the default runs folder."""
         env = os.environ if environ is None else environ
         path = lambda key, default: root / Path(env.get(key) or default)  # noqa: E731
         runs = path("ARMA_RUNS", DEFAULT_RUNS)
-        checkpoints = {kind: path(f"ARMA_CKPT_{kind.upper()}", runs / f"{kind}{RUN_SUFFIX}" / "checkpoints" /
-                                  "last.ckpt") for kind in MODEL_KINDS}
+
+        def default(kind: str) -> Path:
+            released = root / RELEASE_DIR / f"{kind}.ckpt"
+            run = runs / f"{kind}{RUN_SUFFIX}" / "checkpoints" / "last.ckpt"
+            return released if not env.get("ARMA_RUNS") and released.is_file() else run
+
+        checkpoints = {kind: path(f"ARMA_CKPT_{kind.upper()}", default(kind)) for kind in MODEL_KINDS}
         return cls(runs=runs, data_dir=path("ARMA_DATA_DIR", "data"), data=env.get("ARMA_DATA") or "sumo",
                    fig_dir=path("ARMA_FIG_DIR", DEFAULT_FIG_DIR), scene=env.get("ARMA_SCENE") or None,
                    checkpoints=checkpoints)
