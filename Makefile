@@ -34,11 +34,13 @@ $(STAMP): pyproject.toml
 
 # The short chain: a small SUMO dataset, a short foundation + meta training, one decision evaluation, the tables,
 # and injected vs sampled rollouts of one scene (picture and HTML viewer).
+# The demo's rollouts: the released meta model once there is one, else the demo's own few-step model.
+DEMO_CKPT = $(if $(wildcard release/meta.ckpt),release/meta.ckpt,$(DEMO)/train/meta-s0/checkpoints/last.ckpt)
 demo: $(STAMP)
 	$(BIN)/python pipeline.py profile=demo variant=meta 'evals=[decision]' hydra.run.dir=$(DEMO)/pipeline
 	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra \
 		'caption="make demo: a few training steps on a small dataset; the numbers check that the chain runs and measure nothing"'
-	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO)/train/meta-s0/checkpoints/last.ckpt scene=val/0 \
+	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO_CKPT) scene=val/0 \
 		$(DEMO_INJECT) num_rollouts=6 viewer=true hydra.run.dir=$(DEMO)/generate
 	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"
 
