@@ -23,9 +23,10 @@ from arma.rollout import RolloutConfig, ctra_step_fn
 from arma.rollout.buffers import simulated_agents
 from arma.rollout.plan import build_plan, parse_injections
 from arma.rollout.policy import Policy
+from arma.training.callbacks import weights_digest
 from arma.training.collate import TrainBatch, collate_samples
 from arma.training.dataset import CacheDataset, env_file
-from arma.training.env_cache import build_env_cache, env_folder, weights_digest
+from arma.training.env_cache import build_env_cache, env_digest, env_folder
 from arma.training.metrics import masked_cross_entropy
 from arma.training.run import build_datamodule
 from arma.training.stages.meta import (
@@ -136,10 +137,10 @@ def test_temporal_layers_train_on_a_frozen_environment_encoder(batch: TrainBatch
     optimized = {id(p) for group in stage.configure_optimizers().param_groups for p in group["params"]}
     assert {id(p) for p in stage.foundation.history.parameters()} <= optimized
     assert not {id(p) for e in stage.foundation.env_modules() for p in e.parameters()} & optimized
-    env_before, all_before = weights_digest(*stage.foundation.env_modules()), weights_digest(stage.foundation)
+    env_before, all_before = env_digest(stage.foundation), weights_digest(stage.foundation)
     with torch.no_grad():
         next(stage.foundation.history.parameters()).add_(1.0)  # what a step of this run changes
-    assert weights_digest(*stage.foundation.env_modules()) == env_before
+    assert env_digest(stage.foundation) == env_before
     assert weights_digest(stage.foundation) != all_before
 
 
@@ -339,7 +340,7 @@ def test_env_cache_holds_the_frozen_foundations_encoding(sumo_tiny_root: Path, t
     data.cache = tmp_path  # build into a scratch folder, not the session's cache
     stage = _stage()
     foundation = stage.foundation.eval()
-    folder = env_folder(data, weights_digest(foundation))
+    folder = env_folder(data, env_digest(foundation))
     assert build_env_cache(foundation, data, folder) == len(data)
     assert build_env_cache(foundation, data, folder) == 0
     with torch.no_grad():
@@ -351,7 +352,7 @@ def test_env_cache_holds_the_frozen_foundations_encoding(sumo_tiny_root: Path, t
     batch = collate_samples([data[0], data[1]])
     assert batch.env is not None and torch.equal(stage.encode_env(batch), batch.env)
     other = _stage(seed=1).foundation
-    assert weights_digest(other) != weights_digest(foundation)
+    assert env_digest(other) != env_digest(foundation)
 
 
 def test_staged_run_from_the_env_cache_trains_as_without_it(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],

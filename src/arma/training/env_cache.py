@@ -11,7 +11,6 @@ share.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import logging
 from collections.abc import Sequence
@@ -22,6 +21,7 @@ import torch
 from torch import nn
 
 from arma.models.foundation import FoundationModel
+from arma.training.callbacks import weights_digest
 from arma.training.collate import collate_samples
 from arma.training.dataset import CacheDataset, env_file
 from arma.utils.atomic import write_bytes_atomic
@@ -31,15 +31,9 @@ log = logging.getLogger(__name__)
 BUILD_BATCH = 4  # samples per encoding batch while building
 
 
-def weights_digest(*modules: nn.Module) -> str:
-    """A short digest of modules' weights (names, shapes and values)."""
-    digest = hashlib.sha1()
-    items = [(f"{i}.{name}", t) for i, module in enumerate(modules) for name, t in module.state_dict().items()]
-    for name, tensor in sorted(items):
-        digest.update(name.encode())
-        digest.update(str(tuple(tensor.shape)).encode())
-        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return digest.hexdigest()[:12]
+def env_digest(foundation: FoundationModel) -> str:
+    """A short digest of the weights T_env is computed by (the foundation's environment encoder)."""
+    return weights_digest(nn.ModuleList(foundation.env_modules()))[:12]
 
 
 def env_folder(dataset: CacheDataset, digest: str) -> Path:

@@ -27,7 +27,7 @@ from arma.models.config import ModelConfigError
 from arma.models.foundation import ENV_MODULES, FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
 from arma.training.collate import TrainBatch
-from arma.training.env_cache import build_env_cache, env_folder, weights_digest
+from arma.training.env_cache import build_env_cache, env_digest, env_folder
 from arma.training.metrics import StepOutput, masked_cross_entropy
 from arma.training.stages.base import StageBase
 from arma.training.stages.foundation import token_target
@@ -41,12 +41,16 @@ def frame_meta_target(batch: TrainBatch) -> Tensor:
     return torch.where(batch.inputs.agent_mask[..., None], batch.meta_action, -1)
 
 
-def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
-    """bool [B, N, T]: frames within ±``window`` of a frame where a lane change, turn or U-turn starts (its class
-    differs from the previous frame's). meta [B, N, T] long (-1 ignore)."""
+def maneuver_starts(meta: Tensor) -> Tensor:
+    """bool [B, N, T]: frames where a lane change, turn or U-turn starts (its class differs from the previous
+    frame's). meta [B, N, T] long (-1 ignore)."""
     codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device)
-    maneuver = torch.isin(meta, codes)
-    start = maneuver & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])
+    return torch.isin(meta, codes) & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])
+
+
+def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
+    """bool [B, N, T]: frames within ±``window`` of a maneuver start (:func:`maneuver_starts`)."""
+    start = maneuver_starts(meta)
     b, n, t = meta.shape
     near = F.max_pool1d(start.reshape(b * n, 1, t).float(), 2 * window + 1, stride=1, padding=window)
     return near.reshape(b, n, t) > 0
@@ -57,8 +61,7 @@ def advance_onsets(meta: Tensor, max_frames: int, generator: torch.Generator | N
     frames before their start (one draw per agent, uniform in 0 .. max_frames), over the keep-lane frames right
     before it only. So the predictor and the injector see a maneuver's label before its motion shows, as after
     an injection. meta [B, N, T] long (-1 ignore) -> [B, N, T]."""
-    codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device)
-    start = torch.isin(meta, codes) & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])  # [B, N, T]
+    start = maneuver_starts(meta)  # [B, N, T]
     keep = meta == int(MetaAction.KEEP_LANE)
     draw = torch.randint(0, max_frames + 1, meta.shape[:2], generator=generator, device=meta.device)  # [B, N]
     out, clear = meta.clone(), keep  # clear: frames t .. t + k - 1 all keep lane
@@ -88,10 +91,6 @@ def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
     keep = torch.where(meta >= 0, keep_lane, meta)
     shuffled = torch.where(meta >= 0, torch.where(rolled >= 0, rolled, keep_lane), meta)
     return {"keep_lane": keep, "shuffled": shuffled}
-
-
-def _contains(module: torch.nn.Module, sub: torch.nn.Module) -> bool:
-    return any(m is sub for m in module.modules())
 
 
 class MetaStage(StageBase):
@@ -139,13 +138,12 @@ class MetaStage(StageBase):
         """``stage.env_cache=true``: build (or find) the T_env cache of the fit's splits, and read from it."""
         if not self.env_cache:
             return
-        env = self.foundation.env_modules()
-        if not self.env_frozen or not all(any(_contains(f, m) for f in self.frozen) for m in env):
+        if not self.env_frozen:  # stage.freeze is what freezes (and puts in eval mode) a submodule
             raise ModelConfigError("stage.env_cache=true needs a frozen environment encoder (stage=meta: freeze: "
                                    f"[foundation], or {['foundation.' + n for n in ENV_MODULES]}); a trained "
                                    "environment encoder changes T_env at every step")
         datasets = getattr(self.trainer.datamodule, "datasets", {})
-        digest = weights_digest(*env)
+        digest = env_digest(self.foundation)
         for dataset in datasets.values():
             folder = env_folder(dataset, digest)
             build_env_cache(self.foundation, dataset, folder, self.global_rank, self.trainer.world_size)
