@@ -129,3 +129,31 @@ def test_a_release_foundation_starts_a_staged_run_and_a_wrong_size_lists_the_key
     assert json.loads((tmp_path / "meta" / "metrics.json").read_text())["init_checkpoint"] == str(ckpt)
     proc = run_script("train.py", *args, "model.d_model=32", f"hydra.run.dir={tmp_path / 'big'}", check=False)
     assert proc.returncode != 0 and str(ckpt) in proc.stderr and "shape mismatch foundation." in proc.stderr
+
+
+def test_closed_loop_points_become_a_curve_with_the_run_s_core_hours(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("points", ROOT / "scripts" / "closed_loop_points.py")
+    points = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(points)
+    folder = tmp_path / "closed_loop"
+    folder.mkdir()
+    for step, rate in ((1000, 0.4), (250, 0.5)):
+        (folder / f"run-step{step:05d}.json").write_text(json.dumps(
+            {"step": step, "metrics": {"collision_rate": rate, "eval_scenes_this_run": 40, "flag": True}}))
+    (folder / "log.json").write_text(json.dumps({"step": None, "metrics": {"collision_rate": 0.0}}))
+    (folder / "other-step00250.json").write_text(json.dumps({"step": 250, "metrics": {"collision_rate": 1.0}}))
+    metrics_csv = tmp_path / "run-metrics.csv"
+    metrics_csv.write_text("step,time/elapsed_s,val/loss\n24,,\n500,1000.0,1.5\n1500,3000.0,1.4\n")  # 2 s a step
+    out = tmp_path / "run-closed_loop.csv"
+    assert points.points_csv(folder, "run", metrics_csv, out) == 2
+    assert out.read_text().splitlines() == ["step,time/elapsed_s,collision_rate,eval_scenes_this_run",
+                                            "250,500.0,0.5,40.0", "1000,2000.0,0.4,40.0"]
+    spec = importlib.util.spec_from_file_location("curve", ROOT / "scripts" / "release_curve.py")
+    curve = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(curve)
+    steps, values, elapsed = curve.read_curve(out, "collision_rate")
+    assert steps.tolist() == [250, 1000] and values.tolist() == [0.5, 0.4] and elapsed.tolist() == [500.0, 2000.0]
+    with pytest.raises(SystemExit, match="no missing-step<N>.json"):
+        points.points_csv(folder, "missing", metrics_csv, out)
