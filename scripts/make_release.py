@@ -2,18 +2,38 @@
 ``release/<name>.json`` (arma.training.release).
 
     python scripts/make_release.py outputs/release/foundation foundation \
-        --reproduce "python train.py experiment=release_foundation" [--benchmarks EVAL_RUN/metrics.json]
+        --reproduce "python train.py experiment=release_foundation" \
+        [--benchmarks decision=EVAL_RUN/metrics.json log=LOG_RUN/metrics.json ...]
+
+Each benchmark row is an evaluate.py run's metrics.json, named by ``NAME=`` or else by its run folder; its
+eval_identity.json beside it goes on the card with it. The release gates read the rows ``decision`` (the model on
+the v2 decision list) and ``log`` (``ckpt=log`` on the same scenes) (arma.training.release_gates).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
+from typing import Any
 
 from arma.training.release import release_run
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def benchmark_row(spec: str) -> tuple[str, dict[str, Any]]:
+    """``[NAME=]PATH`` -> (name, {"metrics": ..., "eval": the identity beside it or None})."""
+    name, sep, rest = spec.partition("=")
+    if not (sep and re.fullmatch(r"[\w.-]+", name)) or Path(spec).is_file():  # a Hydra run folder may hold '='
+        name, rest = "", spec
+    path = Path(rest)
+    if not path.is_file():
+        raise SystemExit(f"error: --benchmarks {spec}: no file {path}")
+    identity = path.parent / "eval_identity.json"
+    return name or path.parent.name, {"metrics": json.loads(path.read_text()),
+                                      "eval": json.loads(identity.read_text()) if identity.is_file() else None}
 
 
 def main() -> None:
@@ -21,11 +41,11 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path, help="a finished train.py run directory")
     parser.add_argument("name", help="the release name (release/<name>.ckpt)")
     parser.add_argument("--reproduce", required=True, help="the one command that trains it from nothing")
-    parser.add_argument("--benchmarks", type=Path, nargs="*", default=[],
-                        help="evaluate.py metrics.json files whose figures go on the card, by their run folder name")
+    parser.add_argument("--benchmarks", nargs="*", default=[],
+                        help="[NAME=]<eval run>/metrics.json: evaluations whose figures go on the card")
     parser.add_argument("--out", type=Path, default=ROOT / "release")
     args = parser.parse_args()
-    rows = {path.parent.name: json.loads(path.read_text()) for path in args.benchmarks}
+    rows = dict(benchmark_row(spec) for spec in args.benchmarks)
     ckpt, card = release_run(args.run_dir, args.name, args.out, args.reproduce, rows)
     print(f"{ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB), {card}")
 

@@ -157,3 +157,45 @@ def test_closed_loop_points_become_a_curve_with_the_run_s_core_hours(tmp_path: P
     assert steps.tolist() == [250, 1000] and values.tolist() == [0.5, 0.4] and elapsed.tolist() == [500.0, 2000.0]
     with pytest.raises(SystemExit, match="no missing-step<N>.json"):
         points.points_csv(folder, "missing", metrics_csv, out)
+
+
+def test_the_card_judges_its_gates_on_real_evaluations(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
+                                                       decision_list: Path, tmp_path: Path) -> None:
+    import importlib.util
+
+    from arma.training.release_gates import GATES, judge_gates
+    from tests.helpers import run_script
+
+    spec = importlib.util.spec_from_file_location("make_release", ROOT / "scripts" / "make_release.py")
+    make_release = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_release)
+    runs = {}
+    for row, ckpt, extra in (("decision", tiny_checkpoints["foundation"], ()), ("log", "log", ()),
+                             ("hold", tiny_checkpoints["meta"], ("eval.protocol=hold",))):
+        out = tmp_path / "eval" / row
+        run_script("evaluate.py", "data=sumo_tiny", f"paths.data_dir={sumo_tiny_root}", "eval=decision",
+                   f"ckpt={ckpt}", f"eval.list={decision_list}", "eval.num_rollouts=1",
+                   "eval.inject_counterfactuals=false", *extra, f"hydra.run.dir={out}")
+        runs[row] = out.rename(out.with_name(f"{row}=x"))  # a multirun folder name holds '=' 
+    rows = dict(make_release.benchmark_row(f"{row}={runs[row] / 'metrics.json'}") for row in ("decision", "log"))
+    assert make_release.benchmark_row(str(runs["log"] / "metrics.json"))[0] == "log=x"  # the folder's name
+    _, card_path = release_run(tiny_checkpoints["foundation"].parent.parent, "foundation", tmp_path / "release",
+                               "python train.py experiment=tiny", rows)
+    card = json.loads(card_path.read_text())
+    gates = {g["gate"]: g for g in card["gates"]}
+    assert set(gates) == {"val val/token_acc >= 0.55", "decision collision_rate <= 0.1",
+                          "decision offroad_rate <= log's + 0.05"}
+    ours, log = rows["decision"]["metrics"], rows["log"]["metrics"]
+    offroad = gates["decision offroad_rate <= log's + 0.05"]
+    assert offroad["value"] == ours["offroad_rate"] and offroad["bound"] == pytest.approx(log["offroad_rate"] + 0.05)
+    assert offroad["met"] == (ours["offroad_rate"] <= log["offroad_rate"] + 0.05)
+    assert gates["val val/token_acc >= 0.55"]["value"] == card["val"]["val/token_acc"]
+    assert card["gates_met"] == all(g["met"] for g in card["gates"])
+    held = dict([make_release.benchmark_row(f"decision={runs['hold'] / 'metrics.json'}")])
+    meta = judge_gates("meta", card["val"], held)
+    assert all(g["met"] is None and "eval.protocol='hold'" in g["why"] for g in meta)  # not the paper protocol
+    paper = judge_gates("meta", card["val"], {"decision": rows["decision"]})  # no counterfactuals evaluated
+    for gate, verdict in zip(GATES["meta"], paper, strict=True):
+        assert (verdict["met"] is None) == (gate.metric not in ours), gate
+    assert paper[-2]["why"] == "row 'decision' has no 'counterfactual/sample_follow_rate'"
+    assert judge_gates("foundation", card["val"], {})[1]["why"] == "no 'decision' row on the card"

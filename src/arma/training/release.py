@@ -6,7 +6,8 @@ The checkpoint keeps ``state_dict`` and ``hyper_parameters`` (no optimizer, no l
 tokens / labels / preprocess config, the cache format and the labeler version), the labeler and cache format
 versions, and a digest of the data config (the scenes). The card adds the run's steps, samples seen, fit seconds
 over all sessions and the core-hours they are on this machine (every core busy), the machine, its val metrics,
-the sha256 of the checkpoint and the command that reproduces it.
+the sha256 of the checkpoint, the command that reproduces it, its benchmark rows (each evaluation's metrics and
+identity) and its quality gates judged on them (:mod:`arma.training.release_gates`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from omegaconf import OmegaConf
 
 from arma.models.checkpoint import RELEASE_KEY
 from arma.preprocess.versions import data_versions
+from arma.training.release_gates import judge_gates
 from arma.utils.atomic import write_bytes_atomic
 from arma.utils.errors import UserError
 from arma.utils.machine import machine
@@ -34,10 +36,18 @@ def _val_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     return {k: v for k, v in sorted((metrics.get("fit") or {}).items()) if k.startswith("val/")}
 
 
+def _all_met(gates: list[dict]) -> bool | None:
+    """True when every gate is met, False when one is not, None when none fails but one is not measured."""
+    if any(g["met"] is False for g in gates):
+        return False
+    return None if any(g["met"] is None for g in gates) else True
+
+
 def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
                 benchmarks: dict[str, Any] | None = None) -> tuple[Path, Path]:
     """Write ``<out_dir>/<name>.ckpt`` (weights only) and ``<name>.json`` (the model card) from the finished run
-    ``run_dir`` (its ``checkpoints/last.ckpt``, ``config_resolved.yaml`` and ``metrics.json``)."""
+    ``run_dir`` (its ``checkpoints/last.ckpt``, ``config_resolved.yaml`` and ``metrics.json``); ``benchmarks``
+    maps a row name to ``{"metrics": <metrics.json>, "eval": <eval_identity.json>}``."""
     ckpt_path, cfg_path, metrics_path = (run_dir / "checkpoints" / "last.ckpt", run_dir / "config_resolved.yaml",
                                          run_dir / "metrics.json")
     for path in (ckpt_path, cfg_path, metrics_path):
@@ -59,12 +69,15 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
     seconds = metrics.get("fit_seconds_all_sessions") or metrics.get("train_seconds")
     host = machine()
     core_hours = None if seconds is None else round(float(seconds) * host["cores"] / 3600, 3)
+    val = _val_metrics(metrics)
+    gates = judge_gates(name, val, benchmarks or {})
     card = {
         "format": CARD_FORMAT, "name": name, "stage": checkpoint["hyper_parameters"].get("name"),
         "model": checkpoint["hyper_parameters"].get("model"), "trained_on": versions,
         "steps": steps, "samples_seen": steps * int(cfg.loader.batch_size) * world,
         "fit_seconds": seconds, "cpu_hours": core_hours,
-        "machine": host, "val": _val_metrics(metrics), "benchmarks": benchmarks or {},
+        "machine": host, "val": val, "benchmarks": benchmarks or {},
+        "gates": gates, "gates_met": _all_met(gates),
         "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob), "reproduce": reproduce,
         "init_checkpoint": metrics.get("init_checkpoint"),
     }
