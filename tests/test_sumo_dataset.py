@@ -27,7 +27,16 @@ from arma.data.split import SUCCESS, done_shards, read_shard_summary
 from arma.data.sumo import prepare as sumo_prepare
 from arma.data.sumo.convert import FUTURE_SHARE, MANEUVERS, STATIONARY_PATH_M, SceneBuilder, WindowConfig
 from arma.data.sumo.demand import PEDESTRIAN_TYPE, VehicleType
-from arma.data.sumo.map_build import CONN_DIR_CODES, NetMap, resample
+from arma.data.sumo.map_build import (
+    CONN_DIR_CODES,
+    MAP_VERSION,
+    NetMap,
+    build_net_map,
+    internal_chain,
+    offset_polyline,
+    resample,
+)
+from arma.data.sumo.network import parse_net
 from arma.data.sumo.prepare import NetworkSpec, ShardJob
 from arma.data.sumo.simulate import SimLog, resimulate, run_simulation
 
@@ -518,6 +527,46 @@ def test_road_lies_left_of_road_edges(sumo_tiny_val: Path) -> None:
         signs.extend(np.sign(tangent[0] * rel[:, 1] - tangent[1] * rel[:, 0]).tolist())
     signs = np.array(signs)
     assert signs.size > 20 and np.mean(signs > 0) > 0.95
+
+
+def test_junction_curbs_close_every_corner(sumo_tiny_val: Path) -> None:
+    """Each right turn's curb runs from the approach's road edge to the exit's, also where SUMO splits the turn
+    at an internal junction (map version 2; version 1 stopped the curb at the split, metres short)."""
+    turns = split = 0
+    for path in sorted((sumo_tiny_val / "networks").glob("*.net.xml")):
+        net = parse_net(path)
+        m = build_net_map(net, 1.0)
+        edges = [m.points[m.offsets[k]:m.offsets[k + 1], :2] for k in np.flatnonzero(is_road_edge(m.types))]
+        starts, ends = np.array([e[0] for e in edges]), np.array([e[-1] for e in edges])
+        rightmost = {min((ln for ln in e.lanes if ln.drivable), key=lambda ln: ln.index).id
+                     for e in net.normal_edges() if any(ln.drivable for ln in e.lanes)}
+        for c in net.connections:
+            if c.from_lane in rightmost and c.via and c.direction in ("r", "R") and c.via in net.lanes:
+                turns += 1
+                split += len(internal_chain(net, c.via)) > 1
+                come, go = net.lanes[c.from_lane], net.lanes[c.to_lane]
+                approach_end = offset_polyline(come.shape, -come.width / 2)[-1]
+                exit_start = offset_polyline(go.shape, -go.width / 2)[0]
+                curb = np.flatnonzero(np.linalg.norm(starts - approach_end, axis=1) < 0.5)
+                assert curb.size and np.linalg.norm(ends[curb] - exit_start, axis=1).min() < 0.5, (path.name, c.via)
+    assert turns > 10 and split > 0, (turns, split)
+
+
+def test_a_shard_of_an_older_map_version_is_regenerated(sumo_tiny_val: Path, tmp_path: Path) -> None:
+    source = done_shards(sumo_tiny_val)[0]
+    stats = read_shard_summary(source)["stats"]
+    out = tmp_path / "val"
+    shutil.copytree(source, out / source.name)
+    job = ShardJob("val", 0, str(out), NetworkSpec(**stats["network_spec"]), stats["sim_seed"], stats["data_config"],
+                   overwrite=False)
+    assert stats["map_version"] == MAP_VERSION and sumo_prepare.run_shard(job).get("reused")
+    marker = out / source.name / SUCCESS
+    summary = json.loads(marker.read_text())
+    summary["stats"]["map_version"] = MAP_VERSION - 1
+    marker.write_text(json.dumps(summary))
+    again = sumo_prepare.run_shard(job)
+    assert not again.get("reused") and read_shard_summary(out / source.name)["stats"]["map_version"] == MAP_VERSION
+    assert [p.read_bytes() for p in scene_files(out)] == [p.read_bytes() for p in sorted(source.glob("*.npz"))]
 
 
 def test_tracks_are_physically_sane(sumo_tiny_root: Path) -> None:

@@ -5,7 +5,7 @@ centerline, with entry / exit lanes from the connections and same-direction
 neighbours from lane indices of one edge. Road edges: the right boundary of
 each edge's rightmost drivable lane, the left boundary of one-way edges
 (reversed), and the curb around junction corners (the outer boundary of the
-right-turn lanes); the road lies to the left of every edge, as in WOMD.
+right-turn lanes, each turn's chain of junction lanes as one curb); the road lies to the left of every edge, as in WOMD.
 Road lines: broken white between same-direction lanes, double yellow between
 directions. Crosswalks from SUMO crossings. Stop signs at all-way-stop
 junctions. Signals: one per signalled connection, on its first junction lane,
@@ -21,6 +21,11 @@ import numpy as np
 from arma.data.codes import MapType, SignalState
 from arma.data.scene import IdLists
 from arma.data.sumo.network import Lane, SumoNet
+
+# The map builder's version, kept with every scene shard: a shard of another version is regenerated, and release
+# checkpoints record it. 2: a junction curb follows the whole turn (version 1 cut it where SUMO splits the turn at
+# an internal junction, leaving a gap of a few metres at most junction corners, which read as off-road).
+MAP_VERSION = 2
 
 # Direction codes of junction connections (ground truth ``sumo_conn_dir``).
 CONN_DIR_CODES = {"s": 1, "l": 2, "r": 3, "t": 4, "L": 5, "R": 6}
@@ -206,8 +211,28 @@ def _add_edge_boundaries(net: SumoNet, b: _Builder) -> None:
             b.add(boundary, MapType.ROAD_LINE_SOLID_DOUBLE_YELLOW)
 
 
+def internal_chain(net: SumoNet, via: str) -> list[Lane]:
+    """The junction lanes a connection drives through: its ``via`` lane, then the via lanes of the internal
+    connections after it (SUMO splits a turn at an internal junction, e.g. where it waits before a crossing)."""
+    after = {c.from_lane: c.via for c in net.connections
+             if c.via and c.from_lane in net.lanes and net.lanes[c.from_lane].internal}
+    chain = [net.lanes[via]]
+    while chain[-1].id in after and after[chain[-1].id] in net.lanes and len(chain) <= len(after):
+        chain.append(net.lanes[after[chain[-1].id]])
+    return chain
+
+
+def _joined(chain: list[Lane]) -> np.ndarray:
+    """The centerlines of consecutive lanes as one polyline (a point shared by two lanes once). -> [n, 2]."""
+    parts = [chain[0].shape]
+    for prev, lane in zip(chain[:-1], chain[1:], strict=True):
+        parts.append(lane.shape[1:] if np.allclose(lane.shape[0], prev.shape[-1]) else lane.shape)
+    return np.concatenate(parts)
+
+
 def _add_junction_curbs(net: SumoNet, b: _Builder) -> None:
-    """Outer boundary of right-turn lanes from each approach's rightmost drivable lane."""
+    """Outer boundary of right-turn lanes from each approach's rightmost drivable lane, the whole turn (every
+    junction lane of its chain) as one curb."""
     rightmost = {}
     for edge in net.normal_edges():
         drivable = sorted((ln for ln in edge.lanes if ln.drivable), key=lambda ln: ln.index)
@@ -215,8 +240,9 @@ def _add_junction_curbs(net: SumoNet, b: _Builder) -> None:
             rightmost[drivable[0].id] = drivable[0]
     for c in net.connections:
         if c.from_lane in rightmost and c.via and c.direction in ("r", "R") and c.via in net.lanes:
-            via = net.lanes[c.via]
-            b.add(resample(offset_polyline(via.shape, -via.width / 2), b.spacing), MapType.ROAD_EDGE_BOUNDARY)
+            chain = internal_chain(net, c.via)
+            b.add(resample(offset_polyline(_joined(chain), -chain[0].width / 2), b.spacing),
+                  MapType.ROAD_EDGE_BOUNDARY)
 
 
 def _crossing_polygon(lane: Lane) -> np.ndarray:

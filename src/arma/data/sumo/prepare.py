@@ -24,7 +24,7 @@ from arma.data.scene import DT, NUM_STEPS
 from arma.data.split import ShardWriter, read_shard_summary, shard_dir, shard_done
 from arma.data.sumo.convert import MANEUVERS, SceneBuilder, WindowConfig
 from arma.data.sumo.demand import VehicleType, vehicle_types, write_routes
-from arma.data.sumo.map_build import build_net_map
+from arma.data.sumo.map_build import MAP_VERSION, build_net_map
 from arma.data.sumo.network import SumoNet, generate_net, parse_net, randomize_tls_offsets
 from arma.data.sumo.simulate import run_simulation
 
@@ -189,7 +189,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     if shard_done(out) and not job.overwrite:
         stats = read_shard_summary(out)["stats"]
         if stats.get("network_spec") == asdict(job.network) and stats.get("sim_seed") == job.sim_seed \
-                and stats.get("data_config") == job.cfg_yaml:
+                and stats.get("data_config") == job.cfg_yaml and stats.get("map_version", 1) == MAP_VERSION:
             return {**stats, "reused": True}
     d = OmegaConf.create(job.cfg_yaml)
     work_root = Path(job.out_dir) / ".work"
@@ -200,7 +200,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
         net_path = build_network(job.network, d, work)
         stats, timing = simulate_network(
             net_path, d, job.sim_seed, work, out, f"sumo-{job.split}-{job.index:05d}", job.network.name,
-            {"network_spec": asdict(job.network), "data_config": job.cfg_yaml})
+            {"network_spec": asdict(job.network), "data_config": job.cfg_yaml, "map_version": MAP_VERSION})
     timing["total_seconds"] = round(time.perf_counter() - t0, 2)
     return {**stats, "timing": timing}
 
