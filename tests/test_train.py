@@ -274,6 +274,18 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert json.loads((killed / "metrics.json").read_text())["global_step"] == epochs * per_epoch
+    assert _logged(killed) == _logged(straight)  # the CSV keeps the first session's rows, none twice
+
+
+def _logged(run: Path) -> list[tuple[str, str, str]]:
+    """(step, key, value) of every non-empty field of a run's metrics CSV but the clock's and the throughput
+    counters' (``train/agent_frames*`` count what this process trained, since its start)."""
+    import csv
+
+    with (run / "csv" / "metrics.csv").open(newline="") as f:
+        return sorted((r["step"], k, v) for r in csv.DictReader(f) for k, v in r.items()
+                      if v and k != "step" and not k.startswith("time/") and "seconds" not in k
+                      and not k.startswith("train/agent_frames"))
 
 
 def test_sweep_runs_one_job_per_value(sumo_tiny_root: Path, tmp_path: Path) -> None:

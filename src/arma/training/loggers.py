@@ -1,7 +1,9 @@
-"""Loggers of the runs: Lightning's WandbLogger with its run finished by the process that started it."""
+"""Loggers of the runs: Lightning's WandbLogger with its run finished by the process that started it, and its
+CSVLogger keeping the rows of a resumed run's earlier sessions."""
 
 from __future__ import annotations
 
+import csv
 import multiprocessing.util
 import os
 import signal
@@ -10,6 +12,7 @@ from types import FrameType
 from typing import Any
 
 from lightning.pytorch import loggers
+from lightning.pytorch.loggers.logger import rank_zero_experiment
 
 
 class WandbLogger(loggers.WandbLogger):
@@ -82,3 +85,40 @@ class WandbLogger(loggers.WandbLogger):
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, signal.SIG_DFL if previous == self._on_sigterm else previous)
+
+
+class CSVLogger(loggers.CSVLogger):
+    """Lightning's ``CSVLogger`` that keeps a resumed run's earlier rows.
+
+    Lightning's writer deletes an existing ``metrics.csv`` when it starts, so a run resumed in its own folder
+    would keep only the rows logged since. After :meth:`keep_until` (train.py calls it with the step of the
+    checkpoint it resumes from) the rows up to that step stay in the file; the rows logged after it, before the
+    interruption, are dropped: the resumed run logs those steps again.
+    """
+
+    _keep_until: int | None = None
+
+    def keep_until(self, step: int) -> None:
+        self._keep_until = step
+
+    @property
+    @rank_zero_experiment
+    def experiment(self) -> Any:
+        if self._experiment is not None:
+            return self._experiment
+        path = os.path.join(self.log_dir, "metrics.csv")
+        earlier = earlier_rows(path, self._keep_until) if self._keep_until is not None else []
+        writer = super().experiment  # deletes metrics.csv
+        if earlier:
+            writer.metrics.extend(earlier)
+            writer.save()
+        return writer
+
+
+def earlier_rows(path: str, until: int) -> list[dict[str, str]]:
+    """The rows of a metrics CSV with ``step <= until``, each with its non-empty fields (as written)."""
+    if not os.path.isfile(path):
+        return []
+    with open(path, newline="") as f:
+        rows = [{k: v for k, v in row.items() if v not in (None, "")} for row in csv.DictReader(f)]
+    return [r for r in rows if "step" in r and int(float(r["step"])) <= until]

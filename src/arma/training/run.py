@@ -19,6 +19,7 @@ from arma.models.fast import checked_precision, configure_speed
 from arma.training.callbacks import read_metrics
 from arma.training.datamodule import ArmaDataModule, split_caches, split_shards
 from arma.training.foundation_runs import resolve_foundation
+from arma.training.loggers import CSVLogger
 from arma.training.stages.base import StageBase
 from arma.utils.errors import MissingInputError, UserError
 
@@ -114,6 +115,14 @@ def build_trainer(cfg: DictConfig) -> tuple[L.Trainer, list[Any]]:
     return instantiate(cfg.trainer, callbacks=_instantiate_all(cfg.get("callbacks")), logger=loggers), loggers
 
 
+def keep_logged_rows(loggers: list[Any], resume: str) -> None:
+    """The CSV loggers keep the rows their file holds up to the step of the checkpoint the run resumes from."""
+    step = int(torch.load(resume, map_location="cpu", weights_only=False, mmap=True).get("global_step", 0))
+    for logger in loggers:
+        if isinstance(logger, CSVLogger):
+            logger.keep_until(step)
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and optionally test) the configured stage; returns the run's metrics.json content."""
     L.seed_everything(int(cfg.seed), workers=True)
@@ -132,6 +141,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if cfg.train and not resume:
         stage.load_init()
     trainer, loggers = build_trainer(cfg)
+    if resume:
+        keep_logged_rows(loggers, resume)
     out = Path(cfg.paths.output_dir)
     if trainer.is_global_zero:
         out.mkdir(parents=True, exist_ok=True)
