@@ -3,7 +3,8 @@
 
     python scripts/make_release.py outputs/release/foundation foundation \
         --reproduce "python train.py experiment=release_foundation" \
-        [--benchmarks decision=EVAL_RUN/metrics.json log=LOG_RUN/metrics.json ...]
+        [--benchmarks decision=EVAL_RUN/metrics.json log=LOG_RUN/metrics.json ...] \
+        [--notes-from release/resume/foundation.json]
 
 Each benchmark row is an evaluate.py run's metrics.json, named by ``NAME=`` or else by its run folder; its
 eval_identity.json beside it goes on the card with it. The release gates read the rows ``decision`` (the model on
@@ -43,10 +44,13 @@ def main() -> None:
     parser.add_argument("--reproduce", required=True, help="the one command that trains it from nothing")
     parser.add_argument("--benchmarks", nargs="*", default=[],
                         help="[NAME=]<eval run>/metrics.json: evaluations whose figures go on the card")
+    parser.add_argument("--notes-from", type=Path, default=None,
+                        help="the run's release/resume/<name>.json: its notes on the run's history go on the card")
     parser.add_argument("--out", type=Path, default=ROOT / "release")
     args = parser.parse_args()
     rows = dict(benchmark_row(spec) for spec in args.benchmarks)
-    ckpt, card = release_run(args.run_dir, args.name, args.out, args.reproduce, rows)
+    notes = json.loads(args.notes_from.read_text()).get("notes", []) if args.notes_from else []
+    ckpt, card = release_run(args.run_dir, args.name, args.out, args.reproduce, rows, notes)
     print(f"{ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB), {card}")
 
 

@@ -5,10 +5,12 @@ step reached, the validation curve, the command that resumes it).
 
     python scripts/snapshot_release_run.py outputs/release/foundation foundation \
         --resume "python train.py experiment=release_foundation hydra.run.dir=outputs/release/foundation" \
-        [--earlier-seconds S]
+        [--earlier-seconds S] [--note TEXT ...]
 
 ``--earlier-seconds``: fit seconds of sessions the checkpoint does not record (a run started before its
-``ElapsedTime`` state existed), added to the checkpoint's.
+``ElapsedTime`` state existed), added to the checkpoint's. ``--note``: a line on the run's history (e.g. a change
+of its data mid-run), kept with those of earlier snapshots and carried to the model card
+(``make_release.py --notes-from``).
 """
 
 from __future__ import annotations
@@ -39,14 +41,22 @@ def merged_rows(old: Path, new: Path) -> list[dict[str, str]]:
     return sorted(rows.values(), key=lambda r: int(r.get("step", 0)))
 
 
+def _shown(path: Path) -> Path:
+    """``path`` relative to the project root where it lies inside it."""
+    return path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("name")
     parser.add_argument("--resume", required=True, help="the train.py command of the run (ckpt_path= is added)")
     parser.add_argument("--earlier-seconds", type=float, default=0.0)
+    parser.add_argument("--note", action="append", default=[])
     parser.add_argument("--out", type=Path, default=ROOT / "release" / "resume")
     args = parser.parse_args()
+    status_path = args.out / f"{args.name}.json"
+    notes = json.loads(status_path.read_text()).get("notes", []) if status_path.is_file() else []
     checkpoint = torch.load(args.run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     clock = checkpoint.setdefault("callbacks", {}).setdefault(CLOCK, {"elapsed_s": 0.0})
     clock["elapsed_s"] = float(clock.get("elapsed_s", 0.0)) + args.earlier_seconds
@@ -64,8 +74,9 @@ def main() -> None:
     curve = [{"step": int(r["step"]), "val/token_acc": float(r["val/token_acc"]), "val/loss": float(r["val/loss"])}
              for r in rows if "val/token_acc" in r]
     status = {"name": args.name, "step": int(checkpoint["global_step"]), "fit_seconds": clock["elapsed_s"],
-              "val": curve, "resume": f"{args.resume} ckpt_path={ckpt.relative_to(ROOT)}"}
-    write_bytes_atomic(args.out / f"{args.name}.json", (json.dumps(status, indent=1) + "\n").encode())
+              "val": curve, "resume": f"{args.resume} ckpt_path={_shown(ckpt)}",
+              "notes": notes + [n for n in args.note if n not in notes]}
+    write_bytes_atomic(status_path, (json.dumps(status, indent=1) + "\n").encode())
     print(json.dumps(status, indent=1))
 
 

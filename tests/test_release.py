@@ -199,3 +199,26 @@ def test_the_card_judges_its_gates_on_real_evaluations(sumo_tiny_root: Path, tin
         assert (verdict["met"] is None) == (gate.metric not in ours), gate
     assert paper[-2]["why"] == "row 'decision' has no 'counterfactual/sample_follow_rate'"
     assert judge_gates("foundation", card["val"], {})[1]["why"] == "no 'decision' row on the card"
+
+
+def test_notes_on_a_run_s_history_survive_snapshots_and_reach_the_card(tiny_checkpoints: dict[str, Path],
+                                                                       tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    run, out = tiny_checkpoints["foundation"].parent.parent, tmp_path / "resume"
+
+    def snapshot(*notes: str) -> dict:
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "snapshot_release_run.py"), str(run), "foundation",
+                        "--resume", "python train.py experiment=tiny", "--out", str(out),
+                        *(a for n in notes for a in ("--note", n))], check=True, capture_output=True, cwd=ROOT)
+        return json.loads((out / "foundation.json").read_text())
+
+    assert snapshot("steps 0-4 on maps v1")["notes"] == ["steps 0-4 on maps v1"]
+    status = snapshot("then v2", "steps 0-4 on maps v1")  # a later snapshot adds its note, none twice
+    assert status["notes"] == ["steps 0-4 on maps v1", "then v2"]
+    assert status["resume"].endswith(f"ckpt_path={out / 'foundation-last.ckpt'}")
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "make_release.py"), str(run), "foundation", "--reproduce",
+                    "python train.py experiment=tiny", "--notes-from", str(out / "foundation.json"), "--out",
+                    str(tmp_path / "release")], check=True, capture_output=True, cwd=ROOT)
+    assert json.loads((tmp_path / "release" / "foundation.json").read_text())["notes"] == status["notes"]

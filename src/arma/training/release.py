@@ -44,10 +44,11 @@ def _all_met(gates: list[dict]) -> bool | None:
 
 
 def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
-                benchmarks: dict[str, Any] | None = None) -> tuple[Path, Path]:
+                benchmarks: dict[str, Any] | None = None, notes: list[str] | None = None) -> tuple[Path, Path]:
     """Write ``<out_dir>/<name>.ckpt`` (weights only) and ``<name>.json`` (the model card) from the finished run
     ``run_dir`` (its ``checkpoints/last.ckpt``, ``config_resolved.yaml`` and ``metrics.json``); ``benchmarks``
-    maps a row name to ``{"metrics": <metrics.json>, "eval": <eval_identity.json>}``."""
+    maps a row name to ``{"metrics": <metrics.json>, "eval": <eval_identity.json>}``; ``notes``: lines on the
+    run's history (a data change mid-run, ...) for the card."""
     ckpt_path, cfg_path, metrics_path = (run_dir / "checkpoints" / "last.ckpt", run_dir / "config_resolved.yaml",
                                          run_dir / "metrics.json")
     for path in (ckpt_path, cfg_path, metrics_path):
@@ -79,7 +80,7 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
         "machine": host, "val": val, "benchmarks": benchmarks or {},
         "gates": gates, "gates_met": _all_met(gates),
         "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob), "reproduce": reproduce,
-        "init_checkpoint": metrics.get("init_checkpoint"),
+        "init_checkpoint": metrics.get("init_checkpoint"), "notes": list(notes or []),
     }
     write_bytes_atomic(out_card, (json.dumps(card, indent=1, sort_keys=True) + "\n").encode())
     return out_ckpt, out_card
