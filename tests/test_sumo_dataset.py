@@ -35,8 +35,9 @@ from arma.data.sumo.map_build import (
     internal_chain,
     offset_polyline,
     resample,
+    turn_angle,
 )
-from arma.data.sumo.network import parse_net
+from arma.data.sumo.network import generate_net, parse_net
 from arma.data.sumo.prepare import NetworkSpec, ShardJob
 from arma.data.sumo.simulate import SimLog, resimulate, run_simulation
 
@@ -529,27 +530,40 @@ def test_road_lies_left_of_road_edges(sumo_tiny_val: Path) -> None:
     assert signs.size > 20 and np.mean(signs > 0) > 0.95
 
 
-def test_junction_curbs_close_every_corner(sumo_tiny_val: Path) -> None:
-    """Each right turn's curb runs from the approach's road edge to the exit's, also where SUMO splits the turn
-    at an internal junction (map version 2; version 1 stopped the curb at the split, metres short)."""
-    turns = split = 0
-    for path in sorted((sumo_tiny_val / "networks").glob("*.net.xml")):
-        net = parse_net(path)
-        m = build_net_map(net, 1.0)
-        edges = [m.points[m.offsets[k]:m.offsets[k + 1], :2] for k in np.flatnonzero(is_road_edge(m.types))]
-        starts, ends = np.array([e[0] for e in edges]), np.array([e[-1] for e in edges])
-        rightmost = {min((ln for ln in e.lanes if ln.drivable), key=lambda ln: ln.index).id
-                     for e in net.normal_edges() if any(ln.drivable for ln in e.lanes)}
-        for c in net.connections:
-            if c.from_lane in rightmost and c.via and c.direction in ("r", "R") and c.via in net.lanes:
-                turns += 1
-                split += len(internal_chain(net, c.via)) > 1
-                come, go = net.lanes[c.from_lane], net.lanes[c.to_lane]
-                approach_end = offset_polyline(come.shape, -come.width / 2)[-1]
-                exit_start = offset_polyline(go.shape, -go.width / 2)[0]
-                curb = np.flatnonzero(np.linalg.norm(starts - approach_end, axis=1) < 0.5)
-                assert curb.size and np.linalg.norm(ends[curb] - exit_start, axis=1).min() < 0.5, (path.name, c.via)
-    assert turns > 10 and split > 0, (turns, split)
+def _check_curbs(net_path: Path) -> tuple[int, int, int]:
+    """Each approach's curb runs from its road edge to the exit road edge of its sharpest right turn, one curb per
+    approach; -> (approaches, turns split at an internal junction, approaches with several right turns)."""
+    net = parse_net(net_path)
+    m = build_net_map(net, 1.0)
+    edges = [m.points[m.offsets[k]:m.offsets[k + 1], :2] for k in np.flatnonzero(is_road_edge(m.types))]
+    starts, ends = np.array([e[0] for e in edges]), np.array([e[-1] for e in edges])
+    rightmost = {min((ln for ln in e.lanes if ln.drivable), key=lambda ln: ln.index).id
+                 for e in net.normal_edges() if any(ln.drivable for ln in e.lanes)}
+    turns: dict[str, list] = {}
+    for c in net.connections:
+        if c.from_lane in rightmost and c.via and c.direction in ("r", "R") and c.via in net.lanes:
+            turns.setdefault(c.from_lane, []).append((turn_angle(internal_chain(net, c.via)), c))
+    split = 0
+    for lane, options in turns.items():
+        _, c = min(options, key=lambda o: o[0])
+        split += len(internal_chain(net, c.via)) > 1
+        come, go = net.lanes[lane], net.lanes[c.to_lane]
+        approach_end = offset_polyline(come.shape, -come.width / 2)[-1]
+        exit_start = offset_polyline(go.shape, -go.width / 2)[0]
+        curb = np.flatnonzero(np.linalg.norm(starts - approach_end, axis=1) < 1.0)  # offsets differ at a skew
+        assert curb.size == 1 and np.linalg.norm(ends[curb[0]] - exit_start) < 1.0, (net_path.name, c.via, curb)
+    return len(turns), split, sum(len(o) > 1 for o in turns.values())
+
+
+def test_junction_curbs_close_every_corner(sumo_tiny_val: Path, tmp_path: Path) -> None:
+    """Map version 3: each approach's curb runs along its sharpest right turn from the approach's road edge to the
+    exit's, also where SUMO splits the turn at an internal junction (version 1 stopped it there, metres short), and
+    a slighter right turn at a skewed junction draws none (version 2 drew it across the junction)."""
+    grids = [_check_curbs(p) for p in sorted((sumo_tiny_val / "networks").glob("*.net.xml"))]
+    assert sum(g[0] for g in grids) > 10 and sum(g[1] for g in grids) > 0, grids
+    skewed = generate_net(tmp_path / "rand.net.xml", "rand", 2, False, 5, 3, 150.0, 15, 90.0, 220.0,
+                          "traffic_light", 40.0, True, tmp_path)
+    assert _check_curbs(skewed)[2] > 0  # an approach with two right turns
 
 
 def test_a_shard_of_an_older_map_version_is_regenerated(sumo_tiny_val: Path, tmp_path: Path) -> None:

@@ -5,7 +5,8 @@ centerline, with entry / exit lanes from the connections and same-direction
 neighbours from lane indices of one edge. Road edges: the right boundary of
 each edge's rightmost drivable lane, the left boundary of one-way edges
 (reversed), and the curb around junction corners (the outer boundary of the
-right-turn lanes, each turn's chain of junction lanes as one curb); the road lies to the left of every edge, as in WOMD.
+sharpest right turn of each approach, its chain of junction lanes as one
+curb); the road lies to the left of every edge, as in WOMD.
 Road lines: broken white between same-direction lanes, double yellow between
 directions. Crosswalks from SUMO crossings. Stop signs at all-way-stop
 junctions. Signals: one per signalled connection, on its first junction lane,
@@ -24,8 +25,10 @@ from arma.data.sumo.network import Lane, SumoNet
 
 # The map builder's version, kept with every scene shard: a shard of another version is regenerated, and release
 # checkpoints record it. 2: a junction curb follows the whole turn (version 1 cut it where SUMO splits the turn at
-# an internal junction, leaving a gap of a few metres at most junction corners, which read as off-road).
-MAP_VERSION = 2
+# an internal junction, leaving a gap of a few metres at most junction corners, which read as off-road). 3: one
+# curb per approach lane, its sharpest right turn (a slighter right turn at a skewed junction drew a curb across
+# the junction).
+MAP_VERSION = 3
 
 # Direction codes of junction connections (ground truth ``sumo_conn_dir``).
 CONN_DIR_CODES = {"s": 1, "l": 2, "r": 3, "t": 4, "L": 5, "R": 6}
@@ -230,19 +233,32 @@ def _joined(chain: list[Lane]) -> np.ndarray:
     return np.concatenate(parts)
 
 
+def turn_angle(chain: list[Lane]) -> float:
+    """Signed heading change (rad, left positive) from the start of a chain of lanes to its end."""
+    first, last = chain[0].shape, chain[-1].shape
+    a, b = first[1] - first[0], last[-1] - last[-2]
+    return float(np.arctan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1]))
+
+
 def _add_junction_curbs(net: SumoNet, b: _Builder) -> None:
-    """Outer boundary of right-turn lanes from each approach's rightmost drivable lane, the whole turn (every
-    junction lane of its chain) as one curb."""
+    """The curb from each approach's rightmost drivable lane to the road on its right: the outer boundary of its
+    sharpest right turn (every junction lane of the turn as one curb). A slighter right turn from the same lane
+    (to a road further round, at a skewed junction) crosses the junction: it draws none."""
     rightmost = {}
     for edge in net.normal_edges():
         drivable = sorted((ln for ln in edge.lanes if ln.drivable), key=lambda ln: ln.index)
         if drivable:
             rightmost[drivable[0].id] = drivable[0]
+    sharpest: dict[str, tuple[float, list[Lane]]] = {}
     for c in net.connections:
         if c.from_lane in rightmost and c.via and c.direction in ("r", "R") and c.via in net.lanes:
             chain = internal_chain(net, c.via)
-            b.add(resample(offset_polyline(_joined(chain), -chain[0].width / 2), b.spacing),
-                  MapType.ROAD_EDGE_BOUNDARY)
+            angle = turn_angle(chain)
+            if c.from_lane not in sharpest or angle < sharpest[c.from_lane][0]:
+                sharpest[c.from_lane] = (angle, chain)
+    for lane_id in sorted(sharpest):
+        chain = sharpest[lane_id][1]
+        b.add(resample(offset_polyline(_joined(chain), -chain[0].width / 2), b.spacing), MapType.ROAD_EDGE_BOUNDARY)
 
 
 def _crossing_polygon(lane: Lane) -> np.ndarray:
