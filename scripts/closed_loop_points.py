@@ -2,11 +2,12 @@
 ``scripts/release_curve.py`` draws against steps and core-hours.
 
     python scripts/closed_loop_points.py release/resume/closed_loop foundation release/resume/foundation-metrics.csv \
-        release/resume/foundation-closed_loop.csv
+        release/resume/foundation-closed_loop.csv [--add STEP=EVAL_RUN ...]
 
-Reads ``<dir>/<name>-step<N>.json`` (``step``, ``metrics``: an evaluation's metrics.json) and writes one row per
-step: ``step``, ``time/elapsed_s`` (the run's fit seconds at that step, interpolated in its metrics CSV) and every
-numeric metric of the evaluation.
+``--add`` first records an evaluate.py run of the checkpoint at STEP as ``<dir>/<name>-step<N>.json`` (``step``,
+its ``metrics.json``, its ``eval_identity.json`` and the map version of the data it ran on: today's). Then reads
+every ``<dir>/<name>-step<N>.json`` and writes one row per step: ``step``, ``time/elapsed_s`` (the run's fit
+seconds at that step, interpolated in its metrics CSV) and every numeric metric of the evaluation.
 """
 
 from __future__ import annotations
@@ -19,9 +20,21 @@ from pathlib import Path
 
 import numpy as np
 
-from arma.utils.atomic import write_bytes_atomic
+from arma.preprocess.versions import MAP_VERSIONS
+from arma.utils.atomic import write_bytes_atomic, write_json_atomic
 
 ELAPSED = "time/elapsed_s"
+
+
+def add_point(folder: Path, name: str, step: int, eval_run: Path) -> Path:
+    """Record the evaluation run ``eval_run`` of the checkpoint at ``step`` as ``<folder>/<name>-step<N>.json``."""
+    identity = json.loads((eval_run / "eval_identity.json").read_text())
+    record = {"step": step, "eval_run": str(eval_run), "eval_identity": identity,
+              "map_version": MAP_VERSIONS.get(str(identity.get("data"))),
+              "metrics": json.loads((eval_run / "metrics.json").read_text())}
+    out = folder / f"{name}-step{step:05d}.json"
+    write_json_atomic(out, record)
+    return out
 
 
 def read_points(folder: Path, name: str) -> list[tuple[int, dict[str, float]]]:
@@ -71,7 +84,11 @@ def main() -> None:
     parser.add_argument("name")
     parser.add_argument("metrics_csv", type=Path, help="the run's merged learning curve (its time/elapsed_s)")
     parser.add_argument("out", type=Path)
+    parser.add_argument("--add", action="append", default=[], help="STEP=EVAL_RUN: record an evaluation first")
     args = parser.parse_args()
+    for spec in args.add:
+        step, _, run = spec.partition("=")
+        print(f"recorded {add_point(args.folder, args.name, int(step), Path(run))}")
     rows = points_csv(args.folder, args.name, args.metrics_csv, args.out)
     print(f"wrote {args.out}: {rows} steps")
 

@@ -157,6 +157,15 @@ def test_closed_loop_points_become_a_curve_with_the_run_s_core_hours(tmp_path: P
     assert steps.tolist() == [250, 1000] and values.tolist() == [0.5, 0.4] and elapsed.tolist() == [500.0, 2000.0]
     with pytest.raises(SystemExit, match="no missing-step<N>.json"):
         points.points_csv(folder, "missing", metrics_csv, out)
+    run = tmp_path / "eval"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps({"collision_rate": 0.3}))
+    (run / "eval_identity.json").write_text(json.dumps({"data": "sumo", "stage": "foundation"}))
+    from arma.data.sumo.map_build import MAP_VERSION
+
+    record = json.loads(points.add_point(folder, "run", 1500, run).read_text())
+    assert record["map_version"] == MAP_VERSION and record["eval_identity"]["stage"] == "foundation"
+    assert [p[0] for p in points.read_points(folder, "run")] == [250, 1000, 1500]
 
 
 def test_the_card_judges_its_gates_on_real_evaluations(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
