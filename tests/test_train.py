@@ -349,3 +349,20 @@ def test_a_run_reads_the_test_split_only_when_it_tests() -> None:
     assert used_splits(cfg) == ["train", "val", "test"]
     del cfg.data.splits["test"]
     assert used_splits(cfg) == ["train", "val"]
+
+
+def test_the_csv_logger_of_a_resumed_run_keeps_the_rows_up_to_its_step(tmp_path: Path) -> None:
+    import warnings
+
+    from arma.training.loggers import CSVLogger
+
+    (tmp_path / "csv").mkdir()
+    (tmp_path / "csv" / "metrics.csv").write_text("step,train/loss,val/loss\n1,2.0,\n5,1.0,1.5\n9,0.5,\n")
+    logger = CSVLogger(str(tmp_path), name="csv", version="", flush_logs_every_n_steps=1)
+    logger.keep_until(5)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        logger.log_metrics({"train/loss": 0.9}, step=6)
+    assert not [w for w in caught if "will be deleted" in str(w.message)]  # they are kept
+    text = (tmp_path / "csv" / "metrics.csv").read_text().splitlines()
+    assert text == ["step,train/loss,val/loss", "1,2.0,", "5,1.0,1.5", "6,0.9,"]  # row 9 came after the checkpoint

@@ -8,6 +8,7 @@ import multiprocessing.util
 import os
 import signal
 import threading
+import warnings
 from types import FrameType
 from typing import Any
 
@@ -107,8 +108,12 @@ class CSVLogger(loggers.CSVLogger):
         if self._experiment is not None:
             return self._experiment
         path = os.path.join(self.log_dir, "metrics.csv")
-        earlier = earlier_rows(path, self._keep_until) if self._keep_until is not None else []
-        writer = super().experiment  # deletes metrics.csv
+        if self._keep_until is None:
+            return super().experiment
+        earlier = earlier_rows(path, self._keep_until)
+        with warnings.catch_warnings():  # "previous log files ... will be deleted": not the ones kept here
+            warnings.filterwarnings("ignore", message="Experiment logs directory")
+            writer = super().experiment  # deletes metrics.csv
         if earlier:
             writer.metrics.extend(earlier)
             writer.save()
