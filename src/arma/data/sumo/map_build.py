@@ -180,18 +180,12 @@ def _neighbours(net: SumoNet, lane_map_id: dict[str, int], n: int) -> tuple[list
 
 
 def _junction_directions(net: SumoNet, lane_map_id: dict[str, int]) -> dict[str, int]:
-    """Direction code of every junction lane, propagated along chains of junction lanes."""
+    """Direction code of every junction lane: its connection's, along the connection's chain of junction lanes."""
     out: dict[str, int] = {}
     for c in net.connections:
-        if c.via and not net.lanes[c.from_lane].internal and c.direction in CONN_DIR_CODES:
-            out[c.via] = CONN_DIR_CODES[c.direction]
-    changed = True
-    while changed:
-        changed = False
-        for c in net.connections:
-            if c.from_lane in out and c.via and c.via not in out:
-                out[c.via] = out[c.from_lane]
-                changed = True
+        if c.via and not net.lanes[c.from_lane].internal and c.direction in CONN_DIR_CODES and c.via in net.lanes:
+            for lane in internal_chain(net, c.via):
+                out.setdefault(lane.id, CONN_DIR_CODES[c.direction])
     return {k: v for k, v in out.items() if k in lane_map_id}
 
 
@@ -217,8 +211,7 @@ def _add_edge_boundaries(net: SumoNet, b: _Builder) -> None:
 def internal_chain(net: SumoNet, via: str) -> list[Lane]:
     """The junction lanes a connection drives through: its ``via`` lane, then the via lanes of the internal
     connections after it (SUMO splits a turn at an internal junction, e.g. where it waits before a crossing)."""
-    after = {c.from_lane: c.via for c in net.connections
-             if c.via and c.from_lane in net.lanes and net.lanes[c.from_lane].internal}
+    after = net.internal_next
     chain = [net.lanes[via]]
     while chain[-1].id in after and after[chain[-1].id] in net.lanes and len(chain) <= len(after):
         chain.append(net.lanes[after[chain[-1].id]])

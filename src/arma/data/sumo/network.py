@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +88,13 @@ class SumoNet:
 
     def normal_edges(self) -> list[Edge]:
         return [e for e in self.edges.values() if e.function == ""]
+
+    @cached_property
+    def internal_next(self) -> dict[str, str]:
+        """The junction lane after each junction lane where SUMO splits a connection at an internal junction
+        (the ``via`` of the internal connection leaving it)."""
+        return {c.from_lane: c.via for c in self.connections
+                if c.via and c.from_lane in self.lanes and self.lanes[c.from_lane].internal}
 
     def reverse_edge(self, edge: Edge) -> Edge | None:
         """The opposite-direction edge between the same two junctions, if any."""
