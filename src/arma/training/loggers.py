@@ -107,10 +107,9 @@ class CSVLogger(loggers.CSVLogger):
     def experiment(self) -> Any:
         if self._experiment is not None:
             return self._experiment
-        path = os.path.join(self.log_dir, "metrics.csv")
         if self._keep_until is None:
             return super().experiment
-        earlier = earlier_rows(path, self._keep_until)
+        earlier = earlier_rows(os.path.join(self.log_dir, "metrics.csv"), self._keep_until)
         with warnings.catch_warnings():  # "previous log files ... will be deleted": not the ones kept here
             warnings.filterwarnings("ignore", message="Experiment logs directory")
             writer = super().experiment  # deletes metrics.csv

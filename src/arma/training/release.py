@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 
 from arma.models.checkpoint import RELEASE_KEY
 from arma.preprocess.versions import data_versions
-from arma.training.release_gates import judge_gates
+from arma.training.release_gates import gates_met, judge_gates
 from arma.utils.atomic import write_bytes_atomic
 from arma.utils.errors import UserError
 from arma.utils.machine import machine
@@ -34,13 +34,6 @@ CARD_FORMAT = "arma-model-card"
 def _val_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     """The ``val/*`` figures of a run's metrics.json (its last validation)."""
     return {k: v for k, v in sorted((metrics.get("fit") or {}).items()) if k.startswith("val/")}
-
-
-def _all_met(gates: list[dict]) -> bool | None:
-    """True when every gate is met, False when one is not, None when none fails but one is not measured."""
-    if any(g["met"] is False for g in gates):
-        return False
-    return None if any(g["met"] is None for g in gates) else True
 
 
 def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
@@ -78,7 +71,7 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
         "steps": steps, "samples_seen": steps * int(cfg.loader.batch_size) * world,
         "fit_seconds": seconds, "cpu_hours": core_hours,
         "machine": host, "val": val, "benchmarks": benchmarks or {},
-        "gates": gates, "gates_met": _all_met(gates),
+        "gates": gates, "gates_met": gates_met(gates),
         "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob), "reproduce": reproduce,
         "init_checkpoint": metrics.get("init_checkpoint"), "notes": list(notes or []),
     }

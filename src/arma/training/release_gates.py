@@ -89,3 +89,10 @@ def judge_gates(name: str, val: Mapping[str, float], benchmarks: Mapping[str, Ma
             verdict["why"] = why
         verdicts.append(verdict)
     return verdicts
+
+
+def gates_met(verdicts: list[dict]) -> bool | None:
+    """True when every gate is met, False when one is not, None when none fails but one is not measured."""
+    if any(v["met"] is False for v in verdicts):
+        return False
+    return None if any(v["met"] is None for v in verdicts) else True
