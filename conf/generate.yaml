@@ -36,6 +36,7 @@ sampling:
   temperature: 1.0         # 0 = greedy
   top_k: 0                 # 0 = all classes
   top_p: 1.0               # 1 = no nucleus cut
+  guidance: 0.0            # meta-action guidance w: token logits l + w (l - l_keep_lane); 0 = none
 speed:
   compile: false           # true: compiled rotary kernels (pays ~20-40 s of compiling; worth it for long rollouts)
 device: cpu                # cpu, cuda, cuda:1, ...

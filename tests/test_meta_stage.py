@@ -34,6 +34,7 @@ from arma.training.stages.meta import (
     LongIntervalStage,
     MetaStage,
     advance_onsets,
+    contrast_loss,
     near_maneuver_onsets,
     replaced_meta_actions,
     weighted_cross_entropy,
@@ -276,6 +277,39 @@ def test_stage_values_fail_naming_the_key() -> None:
         MetaStage(model=TINY, optimizer=lambda params: Adan(params), scheduler_interval="batch")
     with pytest.raises(ValueError, match=r"model\.kind='regression'"):
         MetaStage(model={**TINY, "kind": "regression"}, optimizer=lambda params: Adan(params))
+
+
+def test_contrast_loss_rewards_tokens_likelier_under_the_meta_action(batch: TrainBatch) -> None:
+    """contrast_loss is softplus(CE_true - CE_keep) over the chosen frames; stage.contrast_weight adds it in
+    training only, on the frames after a maneuver's start: with zero tables (the model reads nothing of C) it is
+    log 2, with tables that read C it is not."""
+    logits = torch.tensor([[3.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    plain = torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.0, 9.0]])
+    target = torch.tensor([0, 0, 0])
+    frames = torch.tensor([True, True, False])
+    ce = torch.nn.functional.cross_entropy(logits, target, reduction="none")
+    ce_plain = torch.nn.functional.cross_entropy(plain, target, reduction="none")
+    expected = torch.nn.functional.softplus(ce[:2] - ce_plain[:2]).mean()
+    assert float(contrast_loss(logits, plain, target, frames)) == pytest.approx(float(expected))
+    assert float(contrast_loss(logits, plain, target, torch.zeros(3, dtype=bool))) == 0.0
+    losses = {}
+    for name, w, tables in (("blind", 2.0, False), ("off", 0.0, True), ("on", 2.0, True)):
+        torch.manual_seed(0)
+        stage = MetaStage(model=TINY, optimizer=lambda params: Adan(params), contrast_weight=w)
+        if tables:
+            with torch.no_grad():
+                stage.injector.tables = random_injector(stage.cfg).tables
+        with torch.no_grad():
+            losses[name] = stage.train().compute(batch).losses
+            assert "contrast_loss" not in stage.eval().compute(batch).losses  # training only
+    assert float(losses["blind"]["contrast_loss"]) == pytest.approx(float(np.log(2.0)), rel=1e-5)
+    assert "contrast_loss" not in losses["off"]
+    on = losses["on"]
+    assert abs(float(on["contrast_loss"]) - float(np.log(2.0))) > 1e-3
+    assert float(on["loss"]) == pytest.approx(float(on["meta_loss"] + on["action_loss"] + 2.0 * on["contrast_loss"]),
+                                              rel=1e-5)
+    with pytest.raises(ValueError, match=r"stage\.contrast_weight=-1"):
+        MetaStage(model=TINY, optimizer=lambda params: Adan(params), contrast_weight=-1)
 
 
 def test_control_signal_of_the_teacher_forced_injection(batch: TrainBatch) -> None:

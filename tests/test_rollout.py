@@ -8,6 +8,7 @@ import pytest
 import torch
 from helpers import random_injector
 
+from arma.labels.meta_action import MetaAction
 from arma.models import FoundationModel, MetaActionInjector, MetaActionPredictor, ModelBatch, ModelConfig
 from arma.models.encoders import agent_features
 from arma.models.random_batch import RandomSceneSizes, random_batch
@@ -122,6 +123,34 @@ def test_injection_schedule_is_in_force_then_hands_back(nets: tuple, batch: Mode
     assert (steps[..., 3] != 5).any() or (free.meta_actions[:, :, 1, 3] == 5).all()  # handed back to the predictor
     assert (out.logits[:, :, 1, 1] - free.logits[:, :, 1, 1]).abs().max() > 1e-3
     torch.testing.assert_close(out.logits[:, :, 2, :2], free.logits[:, :, 2, :2], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("source", [MetaSource.PREDICTED, MetaSource.GIVEN])
+def test_guided_cached_matches_full_recompute(any_nets: tuple, batch: ModelBatch, source: MetaSource) -> None:
+    """Meta-action guidance keeps its keep-lane decode's caches apart: cached = full recompute."""
+    forced = schedule(batch, agent=1, start=CURRENT + 1, frames=2, action=5)
+    cached = rollout(any_nets, batch, full=False, source=source, forced=forced, guidance=2.0)
+    full = rollout(any_nets, batch, full=True, source=source, forced=forced, guidance=2.0)
+    torch.testing.assert_close(cached.logits, full.logits, atol=1e-4, rtol=0)
+    assert torch.equal(cached.tokens, full.tokens) and torch.equal(cached.meta_actions, full.meta_actions)
+
+
+def test_guidance_pushes_logits_away_from_keep_lane(nets: tuple, batch: ModelBatch) -> None:
+    """At the first step (same history in every run), guided logits are l + w (l - l_keep_lane) for an agent
+    injected with a maneuver, and unchanged for one injected with keep lane or with no meta-action at all."""
+    w, turn, keep = 1.5, int(MetaAction.TURN_RIGHT), int(MetaAction.KEEP_LANE)
+    forced = schedule(batch, agent=1, start=CURRENT, frames=1, action=turn)
+    forced[:, 2, CURRENT] = keep
+    plain = rollout(nets, batch, full=False, source=MetaSource.NONE, forced=forced).logits[..., 0, :]
+    guided = rollout(nets, batch, full=False, source=MetaSource.NONE, forced=forced, guidance=w).logits[..., 0, :]
+    as_keep = forced.clone()
+    as_keep[:, 1, CURRENT] = keep
+    reference = rollout(nets, batch, full=False, source=MetaSource.NONE, forced=as_keep).logits[..., 0, :]
+    torch.testing.assert_close(guided[:, :, 1], plain[:, :, 1] + w * (plain[:, :, 1] - reference[:, :, 1]),
+                               atol=1e-5, rtol=0)
+    assert (guided[:, :, 1] - plain[:, :, 1]).abs().max() > 1e-3  # the maneuver's logits did move
+    torch.testing.assert_close(guided[:, :, 0], plain[:, :, 0], atol=1e-6, rtol=0)  # no meta-action
+    torch.testing.assert_close(guided[:, :, 2], plain[:, :, 2], atol=1e-6, rtol=0)  # keep lane
 
 
 def test_interval_horizon_holds_the_first_sampled_meta_action(nets: tuple, batch: ModelBatch) -> None:

@@ -15,3 +15,4 @@ sampling:
   temperature: 1.0
   top_k: 0
   top_p: 1.0
+  guidance: 0.0            # meta-action guidance w: token logits l + w (l - l_keep_lane); 0 = none

@@ -12,6 +12,8 @@ onset_weight: 1.0              # action-loss weight of the frames within ±1 s o
                                # plain CE; the other frames weigh 1)
 onset_advance: 0               # training only: each agent's maneuvers labelled from up to this many frames before
                                # their start (over keep lane), as after an injection (0: the labels as they are)
+contrast_weight: 0.0           # training only: weight of the contrast loss near maneuver starts (the logged token
+                               # likelier under the agent's meta-action than under keep lane; 0: none)
 init:
   ckpt: ${foundation_ckpt}
   required: true               # stop at once, printing the command that trains a foundation, if none is found

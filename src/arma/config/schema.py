@@ -187,6 +187,7 @@ class Stage(TypedDict):
     env_cache: NotRequired[bool]
     onset_weight: NotRequired[float]
     onset_advance: NotRequired[int]
+    contrast_weight: NotRequired[float]
 
 
 Instances = dict[str, Target | None]  # callbacks / loggers by name; null drops one

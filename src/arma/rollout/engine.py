@@ -16,6 +16,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from arma.labels.meta_action import MetaAction
 from arma.models.batch import ModelBatch
 from arma.models.cache import KVCache
 from arma.models.foundation import FoundationModel
@@ -76,6 +77,7 @@ class _Caches:
     map_ctx: MapContext
     history: list[KVCache]
     meta: list[KVCache] | None
+    reference: list[KVCache] | None = None  # the temporal layers' caches of the keep-lane decode (guidance)
     history_env: Tensor | None = None  # [B*R, N, current + 1, D] T_env of the history frames, until the first step
 
 
@@ -156,8 +158,14 @@ class RolloutEngine:
         rows, agents = buf.batch.agent_type.shape
         like = buf.batch.agent_state
         meta = self.predictor.new_cache(rows, agents, like) if self._caches_predictor(buf) else None
+        reference = self.foundation.new_cache(rows, agents, like) if self._guided() else None
         return _Caches(map_ctx=scene_ctx.repeat_scenes(self.cfg.num_rollouts),
-                       history=self.foundation.new_cache(rows, agents, like), meta=meta, history_env=history_env)
+                       history=self.foundation.new_cache(rows, agents, like), meta=meta, history_env=history_env,
+                       reference=reference)
+
+    def _guided(self) -> bool:
+        """Whether token logits take meta-action guidance (``sampling.guidance`` > 0 and an injector)."""
+        return self.injector is not None and self.cfg.sampling.guidance > 0
 
     def _step(self, buf: RolloutBuffers, frame: int, caches: _Caches | None, generator: torch.Generator | None,
               kept_meta: list[Tensor] | None = None) -> Tensor:
@@ -178,9 +186,17 @@ class RolloutEngine:
             self._sample_meta(buf, frame, meta_logits, generator)
         elif self._uses_predictor(buf):
             self._hold_meta(buf, frame)
-        injections = None if self.injector is None else self.injector(buf.meta[:, :, first:frame + 1])
+        meta = buf.meta[:, :, first:frame + 1]  # [B*R, N, F]
+        injections = None if self.injector is None else self.injector(meta)
         history = None if caches is None else caches.history
-        return self.foundation.decode_history(env, injections, keys, history, last=True)[:, :, -1]
+        logits = self.foundation.decode_history(env, injections, keys, history, last=True)[:, :, -1]
+        if not self._guided():
+            return logits
+        assert self.injector is not None
+        keep_lane = torch.where(meta >= 0, torch.full_like(meta, int(MetaAction.KEEP_LANE)), meta)
+        reference = None if caches is None else caches.reference
+        plain = self.foundation.decode_history(env, self.injector(keep_lane), keys, reference, last=True)[:, :, -1]
+        return logits + self.cfg.sampling.guidance * (logits - plain)  # [B*R, N, d_a]
 
     def _meta_logits(self, buf: RolloutBuffers, env: Tensor, keys: Tensor, frame: int, caches: _Caches | None,
                      incremental: bool) -> Tensor:

@@ -20,11 +20,13 @@ KEY_PREFIX = "sampling"
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """``temperature`` 0 = greedy; ``top_k`` 0 = all classes; ``top_p`` 1 = no nucleus cut."""
+    """``temperature`` 0 = greedy; ``top_k`` 0 = all classes; ``top_p`` 1 = no nucleus cut; ``guidance`` w > 0:
+    meta-action guidance of the token logits, l + w (l - l_keep_lane) (0 = none; the engine applies it)."""
 
     temperature: float = 1.0
     top_k: int = 0
     top_p: float = 1.0
+    guidance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.temperature < 0:
@@ -33,12 +35,14 @@ class SamplingConfig:
             raise UserError(f"{KEY_PREFIX}.top_k={self.top_k}: must be >= 0")
         if not 0.0 < self.top_p <= 1.0:
             raise UserError(f"{KEY_PREFIX}.top_p={self.top_p}: must be in (0, 1]")
+        if self.guidance < 0:
+            raise UserError(f"{KEY_PREFIX}.guidance={self.guidance}: must be >= 0")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None) -> SamplingConfig:
         """From a config dict (unknown keys rejected, naming them)."""
         values = dict(values or {})
-        unknown = sorted(set(values) - {"temperature", "top_k", "top_p"})
+        unknown = sorted(set(values) - {"temperature", "top_k", "top_p", "guidance"})
         if unknown:
             raise UserError(f"{KEY_PREFIX}.{unknown[0]}: unknown key")
         return cls(**values)

@@ -82,6 +82,18 @@ def weighted_cross_entropy(logits: Tensor, target: Tensor, weight: Tensor) -> Te
     return (weight[keep] * ce).sum() / weight[keep].sum()
 
 
+def contrast_loss(logits: Tensor, plain: Tensor, target: Tensor, frames: Tensor) -> Tensor:
+    """Mean over ``frames`` of softplus(CE(logits) - CE(plain)) = -log p(a | C) / (p(a | C) + p(a | keep lane)):
+    the logged token must be likelier under the agent's meta-action than under keep lane (bounded: 0 once it is
+    much likelier). logits, plain [B, N, T, d_a], target [B, N, T] (-1 ignore), frames bool [B, N, T]."""
+    keep = frames & (target >= 0)
+    if not keep.any():
+        return logits.sum() * 0.0
+    true = F.cross_entropy(logits[keep], target[keep], reduction="none")  # [M]
+    other = F.cross_entropy(plain[keep], target[keep], reduction="none")
+    return F.softplus(true - other).mean()
+
+
 def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
     """The counterfactual meta-actions of the control signal: every labelled frame keep lane, and each agent's
     sequence taken from the next agent of its scene (agents rolled by one; keep lane where that one has none).
@@ -103,8 +115,11 @@ class MetaStage(StageBase):
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "", env_cache: bool = False,
-                 onset_weight: float = 1.0, onset_advance: int = 0) -> None:
+                 onset_weight: float = 1.0, onset_advance: int = 0, contrast_weight: float = 0.0) -> None:
         self.env_cache = bool(env_cache)
+        if not isinstance(contrast_weight, (int, float)) or contrast_weight < 0:
+            raise UserError(f"stage.contrast_weight={contrast_weight!r}: must be a number >= 0 (0: no contrast loss)")
+        self.contrast_weight = float(contrast_weight)
         if isinstance(onset_advance, bool) or not isinstance(onset_advance, int) or onset_advance < 0:
             raise UserError(f"stage.onset_advance={onset_advance!r}: must be a whole number of frames >= 0")
         self.onset_advance = onset_advance
@@ -176,9 +191,24 @@ class MetaStage(StageBase):
             weight = 1.0 + (self.onset_weight - 1.0) * near_maneuver_onsets(injected, CONTROL_WINDOW).float()
             fitted = weighted_cross_entropy(token_logits, tokens, weight)
         loss = meta_loss + self.action_loss_weight * fitted
-        return StepOutput(losses={"loss": loss, "action_loss": action_loss, "meta_loss": meta_loss},
+        losses = {"action_loss": action_loss, "meta_loss": meta_loss}
+        if self.training and self.contrast_weight > 0:
+            losses["contrast_loss"] = self.contrast(env, injected, keys, token_logits, tokens, batch)
+            loss = loss + self.contrast_weight * losses["contrast_loss"]
+        return StepOutput(losses={"loss": loss, **losses},
                           agent_frames=int(count), token_logits=token_logits, token_target=tokens,
                           meta_logits=meta_logits, meta_target=meta_target, env=env)
+
+    def contrast(self, env: Tensor, injected: Tensor, keys: Tensor, token_logits: Tensor, tokens: Tensor,
+                 batch: TrainBatch) -> Tensor:
+        """``stage.contrast_weight``'s loss: on the frames within ±1 s of a maneuver's start where the agent's
+        own (not advanced) label is that maneuver, the logged token against the same network with keep lane
+        injected in place of the agent's meta-actions (:func:`contrast_loss`)."""
+        plain = self.foundation.decode_history(env, self.injector(replaced_meta_actions(injected)["keep_lane"]), keys)
+        own = frame_meta_target(batch)
+        codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=own.device)
+        frames = near_maneuver_onsets(own, CONTROL_WINDOW) & torch.isin(own, codes)
+        return contrast_loss(token_logits, plain, tokens, frames)
 
     def eval_extras(self, batch: TrainBatch, out: StepOutput) -> dict[str, tuple[Tensor, int]]:
         """The teacher-forced control signal of the batch (module docstring), from its T_env."""
