@@ -14,7 +14,7 @@ final onset gain as a ratio to the paper arm's (frozen foundation, plain CE), me
     python benchmarks/meta_control.py --from-runs RUN_DIR ...     # the table of finished arm runs (run name = arm)
 
 The foundation defaults to release/foundation.ckpt, else the release run in progress
-(release/resume/foundation-last.ckpt). About an hour on 2 cores (the T_env cache of the arms' scenes is built once
+(release/resume/foundation-last.ckpt). About two hours on 2 cores (the T_env cache of the arms' scenes is built once
 and shared: the arms freeze the same encoder); not part of ``make bench``.
 """
 
@@ -34,12 +34,18 @@ from arma.utils.env import without_ddp_env
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "[foundation.agent_encoder,foundation.map_encoder,foundation.fusion]"  # the T_env encoder only
-ARMS = {  # name -> overrides of experiment=release_meta
+# The paper's staged stage, whatever experiment=release_meta switches on: every arm starts from it.
+PAPER_STAGE = ["stage.freeze=[foundation]", "stage.onset_weight=1.0", "stage.onset_advance=0",
+               "stage.contrast_weight=0.0"]
+RELEASE = [f"stage.freeze={ENV}", "stage.onset_weight=5.0", "stage.onset_advance=10"]  # experiment=release_meta's
+ARMS = {  # name -> overrides of experiment=release_meta, after PAPER_STAGE
     "paper": [],
     "onset5": ["stage.onset_weight=5.0"],
     "temporal": [f"stage.freeze={ENV}"],
     "temporal_onset5": [f"stage.freeze={ENV}", "stage.onset_weight=5.0"],
-    "temporal_onset5_advance10": [f"stage.freeze={ENV}", "stage.onset_weight=5.0", "stage.onset_advance=10"],
+    "temporal_onset5_advance10": RELEASE,
+    "release_advance30": [*RELEASE, "stage.onset_advance=30"],
+    "release_contrast1": [*RELEASE, "stage.contrast_weight=1.0"],
 }
 PAPER = "paper"
 DEFAULT_FOUNDATIONS = (ROOT / "release" / "foundation.ckpt", ROOT / "release" / "resume" / "foundation-last.ckpt")
@@ -55,7 +61,8 @@ def train_arm(name: str, overrides: list[str], foundation: Path, args: argparse.
     cmd = [sys.executable, str(ROOT / "train.py"), "experiment=release_meta", f"foundation_ckpt={foundation}",
            f"trainer.max_steps={args.steps}", f"trainer.val_check_interval={args.val_every}",
            f"loader.limit_scenes.train={args.train_scenes}",
-           f"callbacks.step_checkpoint.every_n_train_steps={args.val_every}", *overrides, f"hydra.run.dir={run}"]
+           f"callbacks.step_checkpoint.every_n_train_steps={args.val_every}", *PAPER_STAGE, *overrides,
+           f"hydra.run.dir={run}"]
     proc = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(), capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"arm {name}: train.py failed\n{proc.stderr[-4000:]}")
