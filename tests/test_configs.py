@@ -47,7 +47,7 @@ EXPECTED = {  # a few landed values spelled out (beside the generic check that e
     ("train", "debug", "overfit"): {"trainer.overfit_batches": 1, "callbacks.model_checkpoint.monitor": None},
     ("train", "experiment", "tiny"): {"model.d_model": 16, "data.name": "sumo_tiny", "speed.compile": False},
     ("train", "experiment", "paper"): {"data.source": "womd", "trainer.strategy": "ddp", "model.map_neighbors": 0},
-    ("train", "experiment", "release_meta"): {"stage.name": "meta", "stage.onset_advance": 10, "stage.freeze": [
+    ("train", "experiment", "release_meta"): {"stage.name": "meta", "stage.onset_advance": 30, "stage.freeze": [
         "foundation.agent_encoder", "foundation.map_encoder", "foundation.fusion"]},
     ("train", "experiment", "release_joint"): {"stage.name": "joint", "stage.freeze": [], "trainer.max_steps": 8000,
                                                "stage.onset_weight": 5.0},

@@ -4,7 +4,8 @@
 # teacher-forced control signal (val/control/*). Beyond the paper's staged stage, what made the model read the
 # meta-action at equal steps (benchmarks/meta_control.py, docs/training.md): only the environment encoder frozen
 # (T_env still read from the cache; the temporal layers and head train with the injector), the action loss of the
-# frames near maneuver starts weighed 5x, and maneuver labels moved up to 10 frames before their start in training.
+# frames near maneuver starts weighed 5x, and maneuver labels moved up to 30 frames before their start in training
+# (10 held an injected turn only 6-15 frames in closed loop, 30 holds it 44-50: CHANGELOG, Measurements).
 # After release/foundation.ckpt exists:
 #   python train.py experiment=release_meta hydra.run.dir=outputs/release/meta
 defaults:
@@ -21,7 +22,7 @@ stage:
   env_cache: true
   freeze: [foundation.agent_encoder, foundation.map_encoder, foundation.fusion]
   onset_weight: 5.0
-  onset_advance: 10
+  onset_advance: 30
 trainer:
   max_epochs: null
   max_steps: 3000
