@@ -8,6 +8,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from arma.labels.meta_action import MetaAction
 from arma.models.cache import KVCache
 from arma.models.config import ModelConfig, model_config
 from arma.models.layers import mlp
@@ -17,6 +18,12 @@ from arma.models.temporal import TemporalStack
 def embedding_index(meta: Tensor, num_classes: int) -> Tensor:
     """Meta-action labels with -1 (ignore / none) mapped to the zero padding row ``num_classes``."""
     return torch.where(meta < 0, torch.full_like(meta, num_classes), meta)
+
+
+def as_keep_lane(meta: Tensor) -> Tensor:
+    """Every labelled frame keep lane, -1 (none) kept: the reference of the control signal and of guidance.
+    meta [...] long -> [...]."""
+    return torch.where(meta >= 0, torch.full_like(meta, int(MetaAction.KEEP_LANE)), meta)
 
 
 def interval_injection(long_label: Tensor, frames: int, current: int) -> Tensor:

@@ -16,12 +16,11 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from arma.labels.meta_action import MetaAction
 from arma.models.batch import ModelBatch
 from arma.models.cache import KVCache
 from arma.models.foundation import FoundationModel
 from arma.models.fusion import MapContext
-from arma.models.meta_action import MetaActionInjector, MetaActionPredictor
+from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, as_keep_lane
 from arma.rollout.buffers import RolloutBuffers, make_buffers
 from arma.rollout.meta_source import MetaSource
 from arma.rollout.sampling import SamplingConfig, draw_uniform, sample_tokens
@@ -193,9 +192,9 @@ class RolloutEngine:
         if not self._guided():
             return logits
         assert self.injector is not None
-        keep_lane = torch.where(meta >= 0, torch.full_like(meta, int(MetaAction.KEEP_LANE)), meta)
         reference = None if caches is None else caches.reference
-        plain = self.foundation.decode_history(env, self.injector(keep_lane), keys, reference, last=True)[:, :, -1]
+        plain = self.foundation.decode_history(env, self.injector(as_keep_lane(meta)), keys, reference,
+                                               last=True)[:, :, -1]
         return logits + self.cfg.sampling.guidance * (logits - plain)  # [B*R, N, d_a]
 
     def _meta_logits(self, buf: RolloutBuffers, env: Tensor, keys: Tensor, frame: int, caches: _Caches | None,

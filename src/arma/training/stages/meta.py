@@ -25,7 +25,7 @@ from arma.labels.meta_action import MetaAction
 from arma.metrics.decision import MANEUVERS
 from arma.models.config import ModelConfigError
 from arma.models.foundation import ENV_MODULES, FoundationModel
-from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, interval_injection
+from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, as_keep_lane, interval_injection
 from arma.training.collate import TrainBatch
 from arma.training.env_cache import build_env_cache, env_digest, env_folder
 from arma.training.metrics import StepOutput, masked_cross_entropy
@@ -41,11 +41,15 @@ def frame_meta_target(batch: TrainBatch) -> Tensor:
     return torch.where(batch.inputs.agent_mask[..., None], batch.meta_action, -1)
 
 
+def is_maneuver(meta: Tensor) -> Tensor:
+    """bool [...]: frames labelled a lane change, turn or U-turn. meta [...] long (-1 ignore)."""
+    return torch.isin(meta, torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device))
+
+
 def maneuver_starts(meta: Tensor) -> Tensor:
     """bool [B, N, T]: frames where a lane change, turn or U-turn starts (its class differs from the previous
     frame's). meta [B, N, T] long (-1 ignore)."""
-    codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=meta.device)
-    return torch.isin(meta, codes) & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])
+    return is_maneuver(meta) & (meta != F.pad(meta, (1, 0), value=-1)[..., :-1])
 
 
 def near_maneuver_onsets(meta: Tensor, window: int) -> Tensor:
@@ -98,10 +102,9 @@ def replaced_meta_actions(meta: Tensor) -> dict[str, Tensor]:
     """The counterfactual meta-actions of the control signal: every labelled frame keep lane, and each agent's
     sequence taken from the next agent of its scene (agents rolled by one; keep lane where that one has none).
     meta [B, N, T] -> name -> [B, N, T]."""
-    keep_lane = torch.full_like(meta, int(MetaAction.KEEP_LANE))
+    keep = as_keep_lane(meta)
     rolled = meta.roll(1, dims=1)
-    keep = torch.where(meta >= 0, keep_lane, meta)
-    shuffled = torch.where(meta >= 0, torch.where(rolled >= 0, rolled, keep_lane), meta)
+    shuffled = torch.where(meta >= 0, torch.where(rolled >= 0, rolled, keep), meta)
     return {"keep_lane": keep, "shuffled": shuffled}
 
 
@@ -204,10 +207,9 @@ class MetaStage(StageBase):
         """``stage.contrast_weight``'s loss: on the frames within ±1 s of a maneuver's start where the agent's
         own (not advanced) label is that maneuver, the logged token against the same network with keep lane
         injected in place of the agent's meta-actions (:func:`contrast_loss`)."""
-        plain = self.foundation.decode_history(env, self.injector(replaced_meta_actions(injected)["keep_lane"]), keys)
+        plain = self.foundation.decode_history(env, self.injector(as_keep_lane(injected)), keys)
         own = frame_meta_target(batch)
-        codes = torch.tensor(sorted(int(c) for c in MANEUVERS), device=own.device)
-        frames = near_maneuver_onsets(own, CONTROL_WINDOW) & torch.isin(own, codes)
+        frames = near_maneuver_onsets(own, CONTROL_WINDOW) & is_maneuver(own)
         return contrast_loss(token_logits, plain, tokens, frames)
 
     def eval_extras(self, batch: TrainBatch, out: StepOutput) -> dict[str, tuple[Tensor, int]]:
