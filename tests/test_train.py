@@ -269,12 +269,26 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     assert proc.wait() == -signal.SIGKILL, "training finished before it could be killed"
     state = torch.load(last, map_location="cpu", weights_only=False)
     assert state["ArmaDataModule"] == {"epoch": 0, "batches": every}  # killed mid-epoch, after step `every`
+    _drop_rows_from(killed / "csv" / "metrics.csv", every - 1)  # the kill landed before the batch's row was written
     resumed = run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
     assert "Restored all states from the checkpoint" in resumed.stdout
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert json.loads((killed / "metrics.json").read_text())["global_step"] == epochs * per_epoch
     assert _logged(killed) == _logged(straight)  # the CSV keeps the first session's rows, none twice
+
+
+def _drop_rows_from(path: Path, step: int) -> None:
+    """Keep only the rows of a metrics CSV before ``step``."""
+    import csv
+
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        fields, rows = reader.fieldnames, [r for r in reader if int(r["step"]) < step]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def _logged(run: Path) -> list[tuple[str, str, str]]:

@@ -26,3 +26,5 @@ rng_state:
   _target_: arma.training.callbacks.RngState
 cpu_threads:
   _target_: arma.training.callbacks.CpuThreads
+step_log_row:                  # a step checkpoint carries its batch's logged row (Lightning logs it after saving)
+  _target_: arma.training.callbacks.StepLogRow

@@ -108,6 +108,29 @@ class RngState(Callback):
         torch.set_rng_state(state_dict["torch"])
 
 
+class StepLogRow(Callback):
+    """Carries a training batch's logged row in a checkpoint saved at the end of that batch.
+
+    Lightning writes a batch's row to the loggers only after every batch-end callback has run, the step
+    checkpoint among them: a run killed in between would resume from that checkpoint without the row, and never
+    log it again. The row travels in the checkpoint (:data:`KEY`); on resume the CSV logger writes it back where
+    its file lacks it (:meth:`arma.training.loggers.CSVLogger.keep_until`).
+    """
+
+    KEY = "arma_step_log_row"
+
+    def on_save_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict[str, Any]) -> None:
+        connector = trainer._logger_connector  # Lightning's own record of what this batch logs
+        if not trainer.training or connector._first_loop_iter is None or not connector.should_update_logs:
+            return
+        if trainer.fit_loop._should_accumulate():
+            return
+        row = {k: float(v) for k, v in connector.metrics["log"].items()}
+        if row:
+            checkpoint[self.KEY] = {"epoch": trainer.current_epoch, **row,
+                                    "step": trainer.fit_loop.epoch_loop._batches_that_stepped}
+
+
 class CpuThreads(Callback):
     """On CPU, gives each of the node's processes an equal share of the cores for intra-op threads (several
     DDP processes each using every core oversubscribe them)."""

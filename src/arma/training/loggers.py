@@ -94,13 +94,16 @@ class CSVLogger(loggers.CSVLogger):
     Lightning's writer deletes an existing ``metrics.csv`` when it starts, so a run resumed in its own folder
     would keep only the rows logged since. After :meth:`keep_until` (train.py calls it with the step of the
     checkpoint it resumes from) the rows up to that step stay in the file; the rows logged after it, before the
-    interruption, are dropped: the resumed run logs those steps again.
+    interruption, are dropped: the resumed run logs those steps again. The row of the checkpoint's own batch,
+    carried in the checkpoint (:class:`arma.training.callbacks.StepLogRow`), is added where the file lacks it.
     """
 
     _keep_until: int | None = None
+    _checkpoint_row: dict[str, Any] | None = None
 
-    def keep_until(self, step: int) -> None:
+    def keep_until(self, step: int, checkpoint_row: dict[str, Any] | None = None) -> None:
         self._keep_until = step
+        self._checkpoint_row = checkpoint_row
 
     @property
     @rank_zero_experiment
@@ -110,6 +113,8 @@ class CSVLogger(loggers.CSVLogger):
         if self._keep_until is None:
             return super().experiment
         earlier = earlier_rows(os.path.join(self.log_dir, "metrics.csv"), self._keep_until)
+        if self._checkpoint_row is not None and not _holds(earlier, self._checkpoint_row):
+            earlier.append(dict(self._checkpoint_row))
         with warnings.catch_warnings():  # "previous log files ... will be deleted": not the ones kept here
             warnings.filterwarnings("ignore", message="Experiment logs directory")
             writer = super().experiment  # deletes metrics.csv
@@ -117,6 +122,12 @@ class CSVLogger(loggers.CSVLogger):
             writer.metrics.extend(earlier)
             writer.save()
         return writer
+
+
+def _holds(rows: list[dict[str, Any]], row: dict[str, Any]) -> bool:
+    """Whether one of ``rows`` is ``row`` as written: the same step, with all of its keys."""
+    step = int(row["step"])
+    return any(int(float(r["step"])) == step and row.keys() <= r.keys() for r in rows)
 
 
 def earlier_rows(path: str, until: int) -> list[dict[str, str]]:

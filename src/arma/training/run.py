@@ -16,7 +16,7 @@ from arma.kinematics import ActionVocab, tokens_config
 from arma.labels.meta_action import NUM_META_ACTIONS
 from arma.models.config import model_config
 from arma.models.fast import checked_precision, configure_speed
-from arma.training.callbacks import read_metrics
+from arma.training.callbacks import StepLogRow, read_metrics
 from arma.training.datamodule import ArmaDataModule, split_caches, split_shards
 from arma.training.foundation_runs import resolve_foundation
 from arma.training.loggers import CSVLogger
@@ -116,11 +116,12 @@ def build_trainer(cfg: DictConfig) -> tuple[L.Trainer, list[Any]]:
 
 
 def keep_logged_rows(loggers: list[Any], resume: str) -> None:
-    """The CSV loggers keep the rows their file holds up to the step of the checkpoint the run resumes from."""
-    step = int(torch.load(resume, map_location="cpu", weights_only=False, mmap=True).get("global_step", 0))
+    """The CSV loggers keep the rows their file holds up to the step of the checkpoint the run resumes from, and
+    the row of the checkpoint's own batch (which a kill may have kept from the file)."""
+    state = torch.load(resume, map_location="cpu", weights_only=False, mmap=True)
     for logger in loggers:
         if isinstance(logger, CSVLogger):
-            logger.keep_until(step)
+            logger.keep_until(int(state.get("global_step", 0)), state.get(StepLogRow.KEY))
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
