@@ -21,7 +21,7 @@ from arma.labels import label_meta_actions
 from arma.labels.config import label_config
 from arma.labels.meta_action import MetaAction as M
 from arma.labels.synthetic import LC_FRAMES, maneuver_scene
-from arma.metrics.decision import DecisionFollowing
+from arma.metrics.decision import DecisionFollowing, held_frames
 
 KL, LLC, RLC, TL, TR = (int(c) for c in (M.KEEP_LANE, M.LEFT_LANE_CHANGE, M.RIGHT_LANE_CHANGE, M.TURN_LEFT,
                                           M.TURN_RIGHT))
@@ -139,6 +139,23 @@ def test_injection_gain_and_causes_arithmetic() -> None:
     unmeasured.update(torch.tensor([KL]), torch.tensor([4]), torch.tensor([4]), torch.tensor([4]),
                       free_performed=torch.tensor([-1]))
     assert "injection_gain" not in unmeasured.compute()  # -1: no no-injection row was sampled
+
+
+def test_target_held_frames() -> None:
+    """How long the injected target stays the meta-action in force: the leading run of each sample, averaged per
+    sample; a model without a meta-action input (-1) reports none."""
+    meta = np.array([[LLC, LLC, LLC, KL, LLC],  # dropped after 3 frames (a later return does not count)
+                     [LLC] * 5,  # held over the whole horizon
+                     [KL, LLC, LLC, LLC, LLC]])  # never in force from the first frame
+    assert held_frames(meta, LLC).tolist() == [3, 5, 0]
+    assert held_frames(meta, KL).tolist() == [0, 0, 1]
+    metric = DecisionFollowing()
+    metric.update(torch.tensor([LLC, LLC, TL]), torch.tensor([2, 1, 0]), torch.tensor([2, 1, 0]),
+                  torch.tensor([3, 2, 2]), held=torch.tensor([8, 10, -1]))
+    out = {k: float(v) for k, v in metric.compute().items()}
+    assert out["target_held_frames/left_lane_change"] == pytest.approx(18 / 5)
+    assert out["target_held_frames"] == pytest.approx(18 / 5)  # the turn scene was not measured
+    assert "target_held_frames/turn_left" not in out
 
 
 def _list(path: Path, version: int, scenes: list[dict]) -> Path:

@@ -25,6 +25,7 @@ from arma.evaluation.results import PER_SCENE_DIR
 from arma.evaluation.scenes import cache_index
 from arma.labels import label_meta_actions
 from arma.labels.config import label_config
+from arma.labels.meta_action import META_ACTION_NAMES
 from arma.metrics.realism import aggregate, score_scenario
 from arma.metrics.realism.score import SCENARIO_FIELDS
 from arma.preprocess.cache import load_sample
@@ -192,6 +193,11 @@ def test_resume_ddp_and_seeds(sumo_tiny_root: Path, tiny_checkpoints: dict[str, 
     counterfactual = [r for r in records if r["part"]]
     assert len(counterfactual) == sum(len(c.counterfactuals) for c in read_list(decision_list))
     assert all(0 <= r["free_performed"] <= r["samples"] for r in records)  # the no-injection row, same scenes
+    for r in records:  # the frames each sample kept the target in force, from its recorded meta-actions
+        target = META_ACTION_NAMES.index(r["target"])
+        runs = [next((i for i, c in enumerate(s) if c != target), len(s)) for s in r["ego_meta_actions"]]
+        assert r["held"] == sum(runs)
+    assert first["target_held_frames"] >= 1  # the paper protocol injects the first frame
     assert first["injection_gain"] == pytest.approx(first["sample_follow_rate"] - first["free_follow_rate"])
     log = full / PER_SCENE_DIR / "rank-0.jsonl"
     lines = log.read_text().splitlines(keepends=True)

@@ -26,7 +26,7 @@ from arma.evaluation.rollouts import forced_frames, states_of
 from arma.evaluation.scenes import EvalBatch, EvalItem
 from arma.evaluation.task import EvalTask, TaskContext, benchmark_items
 from arma.labels.meta_action import META_ACTION_NAMES
-from arma.metrics.decision import CAUSES, DecisionFollowing, performs
+from arma.metrics.decision import CAUSES, DecisionFollowing, held_frames, performs
 from arma.rollout import RolloutResult
 from arma.viz.viewer import RolloutSet, write_viewer
 
@@ -107,6 +107,8 @@ class DecisionTask(EvalTask):
                 free_performed = int(performs(free[b], item.target).sum())
             elif self.takes_injection():
                 free_performed = -1  # not measured (eval.no_injection=false)
+            meta = result.meta_actions[b, :, 0].cpu().numpy()  # [R, S] the ego's c_t in force, -1 = none
+            held = int(held_frames(meta, item.target).sum()) if self.takes_injection() else -1
             if item.scenario_id in self.ctx.cfg.viewer_scenes and not item.part:
                 self.write_viewer(result, batch, b, verdict)
             records.append({
@@ -114,9 +116,9 @@ class DecisionTask(EvalTask):
                 "samples": int(verdict.performed.shape[0]), "performed": int(verdict.performed.sum()),
                 "reasonable": int(verdict.reasonable.sum()), "collision": int(verdict.collision.sum()),
                 "offroad": int(verdict.offroad.sum()), "other_maneuver": int(verdict.other_maneuver.sum()),
-                "infeasible": int((~verdict.feasible).sum()), "free_performed": free_performed,
+                "infeasible": int((~verdict.feasible).sum()), "free_performed": free_performed, "held": held,
                 "ego_labels": verdict.labels.tolist(),  # [R, S] the labeler's classes of each sampled future
-                "ego_meta_actions": result.meta_actions[b, :, 0].tolist(),  # [R, S] c_t in force, -1 = none
+                "ego_meta_actions": meta.tolist(),
             })
         return records
 
@@ -145,5 +147,6 @@ class DecisionTask(EvalTask):
         causes = torch.stack([column(cause) for cause in CAUSES], dim=1)  # [S, 4]
         free = torch.tensor([r.get("free_performed", -1) for r in records])
         counterfactual = torch.tensor([str(r.get("part", "")).startswith(COUNTERFACTUAL) for r in records])
+        held = torch.tensor([r.get("held", -1) for r in records])
         metric.update(torch.tensor([code[r["target"]] for r in records]), column("performed"),
-                      column("reasonable"), column("samples"), causes, free, counterfactual)
+                      column("reasonable"), column("samples"), causes, free, counterfactual, held)

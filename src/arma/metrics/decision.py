@@ -68,6 +68,13 @@ def feasible(speed: np.ndarray, heading: np.ndarray, dt: float, max_acc: float, 
         (np.abs(yaw) <= max_yaw_rate * (1 + tolerance)).all(axis=1)
 
 
+def held_frames(meta_actions: np.ndarray, target: int) -> np.ndarray:
+    """Per sample, how many generated frames the target stays in force from the first one on: the length of the
+    leading run of ``target`` in its meta-actions [R, S] (the c_t fed at each step). -> int [R]."""
+    differs = meta_actions != target
+    return np.where(differs.any(axis=1), differs.argmax(axis=1), meta_actions.shape[1])
+
+
 def class_names(classes: tuple[int, ...] = tuple(int(c) for c in DECISION_CLASSES)) -> list[str]:
     return [META_ACTION_NAMES[c] for c in classes]
 
@@ -85,8 +92,9 @@ class DecisionFollowing(Metric):
     ``update(target [S], performed [S], reasonable [S], samples [S], ...)``: per scene the target class, how many of
     its samples perform the target, how many perform it and are reasonable, and how many samples there are;
     optionally ``causes`` [S, 4] (samples with each of :data:`CAUSES`), ``free_performed`` [S] (samples that perform
-    the target with no injection, -1 where not measured) and ``counterfactual`` [S] bool. States are sums, reduced
-    by summation across processes.
+    the target with no injection, -1 where not measured), ``counterfactual`` [S] bool and ``held`` [S] (the frames
+    the target stayed in force, summed over the samples, see :func:`held_frames`; -1 for a model without a
+    meta-action input). States are sums, reduced by summation across processes.
     """
 
     full_state_update = False
@@ -95,7 +103,8 @@ class DecisionFollowing(Metric):
         super().__init__(**kwargs)
         self.classes = tuple(int(c) for c in classes)
         shape = (len(PARTS), len(self.classes))
-        for name in ("scenes", "recalled", "precision_sum", "samples", "performed", "free_samples", "free_performed"):
+        for name in ("scenes", "recalled", "precision_sum", "samples", "performed", "free_samples", "free_performed",
+                     "held_samples", "held"):
             self.add_state(name, default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("causes", default=torch.zeros((*shape, len(CAUSES)), dtype=torch.float64), dist_reduce_fx="sum")
 
@@ -111,7 +120,7 @@ class DecisionFollowing(Metric):
 
     def update(self, target: Tensor, performed: Tensor, reasonable: Tensor, samples: Tensor,
                causes: Tensor | None = None, free_performed: Tensor | None = None,
-               counterfactual: Tensor | None = None) -> None:
+               counterfactual: Tensor | None = None, held: Tensor | None = None) -> None:
         target, samples = target.long(), samples.double()
         performed, reasonable = performed.double(), reasonable.double()
         if (samples <= 0).any() or (performed > samples).any() or (reasonable > performed).any():
@@ -135,11 +144,15 @@ class DecisionFollowing(Metric):
         add(self.free_performed, free.clamp_min(0.0))
         if causes is not None:
             add(self.causes, causes.double())
+        if held is not None:
+            held = held.double()
+            add(self.held_samples, torch.where(held >= 0, samples, 0.0))
+            add(self.held, held.clamp_min(0.0))
 
     def compute(self) -> dict[str, Tensor]:
         """``recall``, ``precision``, ``map``, ``scenes``, ``sample_follow_rate``, ``<cause>_rate``, and where
-        measured ``free_follow_rate`` and ``injection_gain``, overall and ``<name>/<class>``; the same for the
-        counterfactual targets under ``counterfactual/``."""
+        measured ``free_follow_rate``, ``injection_gain`` and ``target_held_frames`` (mean per sample), overall and
+        ``<name>/<class>``; the same for the counterfactual targets under ``counterfactual/``."""
         out: dict[str, Tensor] = {}
 
         def put(key: str, part: int, cols: slice | int) -> None:
@@ -164,6 +177,9 @@ class DecisionFollowing(Metric):
                 free = total(self.free_performed) / free_samples
                 out[f"{prefix}free_follow_rate{suffix}"] = free
                 out[f"{prefix}injection_gain{suffix}"] = follow - free
+            held_samples = total(self.held_samples)
+            if held_samples.item() > 0:
+                out[f"{prefix}target_held_frames{suffix}"] = total(self.held) / held_samples
 
         for part in range(len(PARTS)):
             put("", part, slice(None))
