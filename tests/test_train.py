@@ -237,9 +237,12 @@ def test_overfit_preset_learns_one_batch(sumo_tiny_root: Path, tmp_path: Path) -
     assert losses[0] > 0.8 * math.log(825) and losses[-1] < 0.5 * math.log(825)
 
 
-def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path) -> None:
-    """SIGKILL after a mid-epoch step checkpoint at batch 2; the resume skips the batches (not samples) already
-    trained on, restores optimizer and RNG states, and ends bit for bit where an uninterrupted run ends."""
+@pytest.mark.parametrize("validate_every", [None, 2], ids=["epoch_validation", "step_validation"])
+def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, tmp_path: Path,
+                                                          validate_every: int | None) -> None:
+    """SIGKILL after the first mid-epoch checkpoint, at batch 2; the resume skips the batches (not samples) already
+    trained on, restores optimizer and RNG states, and ends bit for bit where an uninterrupted run ends, with
+    every logged row. With a validation every 2 steps, that checkpoint is the one written after the validation."""
     import math
     import signal
     import subprocess
@@ -254,6 +257,8 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     args = ["experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_val_batches=1",
             "loader.limit_scenes.val=2", f"trainer.max_epochs={epochs}", f"loader.batch_size={batch}",
             f"callbacks.step_checkpoint.every_n_train_steps={every}"]
+    if validate_every:
+        args += [f"+trainer.val_check_interval={validate_every}", "trainer.check_val_every_n_epoch=null"]
     scenes = len(sample_files(sorted((sumo_tiny_root / "sumo_tiny" / "train").glob("cache-*"))[0]))
     per_epoch = math.ceil(scenes / batch)
     assert per_epoch > every  # the kill lands mid-epoch
@@ -269,7 +274,8 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     assert proc.wait() == -signal.SIGKILL, "training finished before it could be killed"
     state = torch.load(last, map_location="cpu", weights_only=False)
     assert state["ArmaDataModule"] == {"epoch": 0, "batches": every}  # killed mid-epoch, after step `every`
-    _drop_rows_from(killed / "csv" / "metrics.csv", every - 1)  # the kill landed before the batch's row was written
+    if not validate_every:  # the kill landed after the step checkpoint, before the batch's row was written
+        _drop_rows_from(killed / "csv" / "metrics.csv", every - 1)
     resumed = run_script("train.py", *args, f"hydra.run.dir={killed}", "ckpt_path=last")
     assert "Restored all states from the checkpoint" in resumed.stdout
     a, b = _weights(straight / "checkpoints" / "last.ckpt"), _weights(last)

@@ -8,8 +8,8 @@ model_checkpoint:
   save_last: true
   auto_insert_metric_name: false
   enable_version_counter: false
-step_checkpoint:               # last.ckpt every N optimizer steps too, so a killed run resumes mid-epoch
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+step_checkpoint:               # last.ckpt every N optimizer steps too (not before a validation): resumes mid-epoch
+  _target_: arma.training.callbacks.StepCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   every_n_train_steps: 10
   save_top_k: 0

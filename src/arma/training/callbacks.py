@@ -108,6 +108,22 @@ class RngState(Callback):
         torch.set_rng_state(state_dict["torch"])
 
 
+class StepCheckpoint(ModelCheckpoint):
+    """``ModelCheckpoint`` every N training steps that leaves a batch followed by a validation to the checkpoint
+    written after it (``callbacks.model_checkpoint``, ``save_last``).
+
+    Lightning resumes a checkpoint written at a batch's end past that batch, validation included: a run killed
+    during the validation that follows would resume without it, and its row and best checkpoint never come.
+    """
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+                           batch_idx: int) -> None:
+        epoch_loop = trainer.fit_loop.epoch_loop
+        if epoch_loop._should_check_val_fx(trainer.fit_loop._data_fetcher):  # the very test Lightning runs next
+            return
+        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+
+
 class StepLogRow(Callback):
     """Carries a training batch's logged row in a checkpoint saved at the end of that batch.
 
