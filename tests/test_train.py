@@ -284,6 +284,17 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     assert _logged(killed) == _logged(straight)  # the CSV keeps the first session's rows, none twice
 
 
+def test_step_checkpoint_resumes_the_state_of_a_plain_model_checkpoint() -> None:
+    """Runs checkpointed before the step checkpoint had its own class keep its callback state on resume."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    from arma.training.callbacks import StepCheckpoint
+
+    kwargs = {"every_n_train_steps": 25, "save_top_k": 0, "save_last": True}
+    assert StepCheckpoint(**kwargs).state_key == ModelCheckpoint(**kwargs).state_key
+    assert StepCheckpoint(**kwargs).state_key != ModelCheckpoint(every_n_train_steps=10).state_key
+
+
 def _drop_rows_from(path: Path, step: int) -> None:
     """Keep only the rows of a metrics CSV before ``step``."""
     import csv

@@ -116,6 +116,11 @@ class StepCheckpoint(ModelCheckpoint):
     during the validation that follows would resume without it, and its row and best checkpoint never come.
     """
 
+    @property
+    def state_key(self) -> str:
+        """``ModelCheckpoint``'s own key, so a run checkpointed by a plain ``ModelCheckpoint`` resumes its state."""
+        return "ModelCheckpoint" + super().state_key.removeprefix(type(self).__qualname__)
+
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
                            batch_idx: int) -> None:
         epoch_loop = trainer.fit_loop.epoch_loop
