@@ -24,6 +24,7 @@ nav:
   - Controllable generation: generation.md
   - Evaluation: evaluation.md
   - Released models: release.md
+  - Model cards: models.md
   - Reproducing the paper: reproducing.md
   - Benchmarks: benchmarks.md
   - Results: results.md

@@ -35,6 +35,7 @@ def _module(path: Path) -> ModuleType:
 
 record = _module(ROOT / "benchmarks" / "_record.py")
 render = _module(ROOT / "scripts" / "render_results.py")
+cards = _module(ROOT / "scripts" / "render_cards.py")
 
 
 def commands(path: Path) -> list[tuple[int, str]]:
@@ -152,3 +153,16 @@ def test_results_are_rendered_from_the_records(tmp_path: Path) -> None:
 
 def test_committed_results_are_up_to_date() -> None:
     assert render.main(["--check"]) == 0, "run python scripts/render_results.py"
+
+
+def test_committed_model_cards_page_is_up_to_date(tmp_path: Path) -> None:
+    assert cards.main(["--check"]) == 0, "run python scripts/render_cards.py"
+    resume = tmp_path / "release" / "resume"
+    resume.mkdir(parents=True)
+    (resume / "meta.json").write_text(json.dumps({"name": "meta", "step": 300, "fit_seconds": 7200.0,
+                                                  "val": [{"step": 249, "val/loss": 1.5}]}))
+    page = tmp_path / "models.md"
+    assert cards.main(["--release", str(tmp_path / "release"), "--page", str(page), "--check"]) == 1
+    cards.main(["--release", str(tmp_path / "release"), "--page", str(page)])
+    text = page.read_text()
+    assert "No model is released yet." in text and "| meta | 300 | 2 | val/loss 1.5 (step 249) |" in text

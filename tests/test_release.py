@@ -168,6 +168,15 @@ def test_closed_loop_points_become_a_curve_with_the_run_s_core_hours(tmp_path: P
     assert [p[0] for p in points.read_points(folder, "run")] == [250, 1000, 1500]
 
 
+def _render_cards():  # noqa: ANN202
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("render_cards", ROOT / "scripts" / "render_cards.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_the_card_judges_its_gates_on_real_evaluations(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
                                                        decision_list: Path, tmp_path: Path) -> None:
     import importlib.util
@@ -200,6 +209,9 @@ def test_the_card_judges_its_gates_on_real_evaluations(sumo_tiny_root: Path, tin
     assert offroad["met"] == (ours["offroad_rate"] <= log["offroad_rate"] + 0.05)
     assert gates["val val/token_acc >= 0.55"]["value"] == card["val"]["val/token_acc"]
     assert card["gates_met"] == all(g["met"] for g in card["gates"])
+    section = "\n".join(_render_cards().render_card(card))  # the docs page shows the card's own figures
+    assert card["sha256"] in section and f"| {offroad['gate']} | {offroad['value']:.4g} |" in section
+    assert f"| collision_rate | {ours['collision_rate']:.4g} |" in section and "Row `log`:" in section
     held = dict([make_release.benchmark_row(f"decision={runs['hold'] / 'metrics.json'}")])
     meta = judge_gates("meta", card["val"], held)
     assert all(g["met"] is None and "eval.protocol='hold'" in g["why"] for g in meta)  # not the paper protocol
