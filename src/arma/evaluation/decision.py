@@ -99,16 +99,17 @@ class DecisionTask(EvalTask):
     def evaluate(self, batch: EvalBatch, device: torch.device) -> list[dict[str, Any]]:
         result = self.injected_futures(batch, device)
         free = self.free_labels(batch, device)
+        controllable = self.takes_injection()
         records = []
         for b, item in enumerate(batch.items):
             verdict = self.judge(result, batch, b)
             free_performed = int(verdict.performed.sum())  # no control input: its own no-injection row
             if free is not None:
                 free_performed = int(performs(free[b], item.target).sum())
-            elif self.takes_injection():
+            elif controllable:
                 free_performed = -1  # not measured (eval.no_injection=false)
             meta = result.meta_actions[b, :, 0].cpu().numpy()  # [R, S] the ego's c_t in force, -1 = none
-            held = int(held_frames(meta, item.target).sum()) if self.takes_injection() else -1
+            held = int(held_frames(meta, item.target).sum()) if controllable else -1
             if item.scenario_id in self.ctx.cfg.viewer_scenes and not item.part:
                 self.write_viewer(result, batch, b, verdict)
             records.append({
