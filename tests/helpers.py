@@ -27,23 +27,27 @@ def clean_env(**extra: str) -> dict[str, str]:
     return without_ddp_env(WANDB_MODE="offline", HYDRA_FULL_ERROR="1", **extra)
 
 
-def run_script(script: str, *overrides: str, check: bool = True,
-               isolated: bool | None = None) -> subprocess.CompletedProcess[str]:
+def run_script(script: str, *overrides: str, check: bool = True, isolated: bool | None = None,
+               full_error: bool = True) -> subprocess.CompletedProcess[str]:
     """Run a top-level Hydra script (e.g. prepare.py) with overrides in a clean environment.
 
     In this process by default (the same ``main`` a subprocess runs, with the environment, working directory,
     logging and torch's process-wide settings put back afterwards; it saves the ~10 s of importing torch and
-    Lightning per run), in a subprocess when ``isolated`` or when an override asks for DDP or a launcher."""
+    Lightning per run), in a subprocess when ``isolated`` or when an override asks for DDP or a launcher.
+    ``full_error=False``: without HYDRA_FULL_ERROR, as a user runs it."""
     if isolated is None:
         isolated = any(o.startswith(ISOLATED) for o in overrides)
-    proc = (_run_process if isolated else _run_in_process)(script, overrides)
+    env = clean_env()
+    if not full_error:
+        env.pop("HYDRA_FULL_ERROR")
+    proc = (_run_process if isolated else _run_in_process)(script, overrides, env)
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} {' '.join(overrides)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
     return proc
 
 
-def _run_process(script: str, overrides: tuple[str, ...]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, str(ROOT / script), *overrides], cwd=ROOT, env=clean_env(),
+def _run_process(script: str, overrides: tuple[str, ...], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(ROOT / script), *overrides], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=600)
 
 
@@ -59,11 +63,12 @@ def _entry_point(script: str) -> Callable[[], None]:
     return module.main
 
 
-def _run_in_process(script: str, overrides: tuple[str, ...]) -> subprocess.CompletedProcess[str]:
+def _run_in_process(script: str, overrides: tuple[str, ...],
+                    env: dict[str, str]) -> subprocess.CompletedProcess[str]:
     main = _entry_point(script)
     out, err = io.StringIO(), io.StringIO()
     code = 0
-    with _process_state(script, overrides), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    with _process_state(script, overrides, env), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             main()
         except SystemExit as stop:
@@ -77,7 +82,7 @@ def _run_in_process(script: str, overrides: tuple[str, ...]) -> subprocess.Compl
 
 
 @contextlib.contextmanager
-def _process_state(script: str, overrides: tuple[str, ...]) -> Iterator[None]:
+def _process_state(script: str, overrides: tuple[str, ...], env: dict[str, str]) -> Iterator[None]:
     """What a run changes process-wide, saved and put back: argv, environment, cwd, logging, torch's flags."""
     import torch
 
@@ -89,7 +94,7 @@ def _process_state(script: str, overrides: tuple[str, ...]) -> Iterator[None]:
     torch_state = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled(),
                    torch.is_deterministic_algorithms_warn_only_enabled(), torch.get_float32_matmul_precision())
     os.environ.clear()
-    os.environ.update(clean_env())
+    os.environ.update(env)
     sys.argv = [str(ROOT / script), *overrides]
     os.chdir(ROOT)
     for name in LIGHTNING_LOGGERS:  # as in a fresh process, where Hydra's handlers come first: propagate to root

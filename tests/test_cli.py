@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from helpers import ROOT, clean_env
+from helpers import run_script
 from hydra.utils import instantiate
 
 from arma.config import ConfigError
@@ -20,13 +19,20 @@ from arma.utils.cli import EXIT_USER_ERROR, user_errors
 from arma.utils.errors import MissingInputError, UserError
 
 
-def _run(script: str, *overrides: str, tmp_path: Path) -> subprocess.CompletedProcess[str]:
-    """``python <script>`` in a subprocess as a user runs it (no HYDRA_FULL_ERROR), writing under ``tmp_path``."""
-    env = clean_env()
-    env.pop("HYDRA_FULL_ERROR")
+def _run(script: str, *overrides: str, tmp_path: Path, isolated: bool = False) -> subprocess.CompletedProcess[str]:
+    """``python <script>`` as a user runs it (no HYDRA_FULL_ERROR), writing under ``tmp_path``: the script's
+    ``main`` in this process (exit status from its SystemExit), or in a subprocess when ``isolated``."""
     paths = [f"paths.{key}={tmp_path / key}" for key in ("data_dir", "log_dir", "output_dir")]
-    return subprocess.run([sys.executable, str(ROOT / script), *overrides, *paths, f"hydra.run.dir={tmp_path / 'run'}"],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    return run_script(script, *overrides, *paths, f"hydra.run.dir={tmp_path / 'run'}", check=False,
+                      isolated=isolated, full_error=False)
+
+
+def _check_user_error(proc: subprocess.CompletedProcess[str], message: str) -> None:
+    assert proc.returncode == EXIT_USER_ERROR, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [proc.stderr.strip().splitlines()[-1]], proc.stderr[-3000:]  # one line, the last
+    assert errors[0].startswith(message), proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
 
 
 @pytest.mark.slow
@@ -46,12 +52,14 @@ def _run(script: str, *overrides: str, tmp_path: Path) -> subprocess.CompletedPr
     ("pipeline.py", ["evals=[nope]"], "error: evals: 'nope' is no evaluation"),
 ])
 def test_user_error_is_one_line_and_exit_2(script: str, overrides: list[str], message: str, tmp_path: Path) -> None:
-    proc = _run(script, *overrides, tmp_path=tmp_path)
-    assert proc.returncode == EXIT_USER_ERROR, proc.stderr[-3000:]
-    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
-    assert errors == [proc.stderr.strip().splitlines()[-1]], proc.stderr[-3000:]  # one line, the last
-    assert errors[0].startswith(message), proc.stderr[-3000:]
-    assert "Traceback" not in proc.stderr + proc.stdout
+    _check_user_error(_run(script, *overrides, tmp_path=tmp_path), message)
+
+
+@pytest.mark.slow
+def test_a_process_ends_with_the_line_and_exit_status_2(tmp_path: Path) -> None:
+    """The same in a real process: its exit status and the last line of its stderr."""
+    proc = _run("train.py", "trainer.max_epochs=abc", tmp_path=tmp_path, isolated=True)
+    _check_user_error(proc, "error: trainer.max_epochs='abc': expected int | null")
 
 
 def test_user_error_exits_2_with_the_message(capsys: pytest.CaptureFixture[str],
