@@ -16,6 +16,8 @@ evals: [decision]          # decision | realism | intent, run on the variant's l
 seed: 0                    # training and evaluation seed of every run of the cell
 prepare: true              # run prepare.py first (it skips complete shards and caches)
 dry_run: false             # log the commands, run nothing
+in_process: false          # true: each job's entry point runs in this process (not one with DDP, a launcher or
+                           # wandb), saving the ~10 s of importing torch and Lightning per job (small profiles)
 
 # The models of the tables: train.py overrides, and the variant whose last checkpoint a staged run starts from.
 variants:

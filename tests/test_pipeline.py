@@ -17,9 +17,11 @@ from tests.helpers import ROOT, run_script
 
 
 def _cell(data: Path, logs: Path, *extra: str, check: bool = True):
+    """One cell of the tiny profile, its jobs in this process (``in_process=true``; the WOMD rehearsal's chain runs
+    them as processes)."""
     return run_script("pipeline.py", "profile=tiny", "variant=meta", "evals=[decision]", "prepare=false",
-                      f"paths.data_dir={data}", f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'hydra'}", *extra,
-                      check=check)
+                      "in_process=true", f"paths.data_dir={data}", f"paths.log_dir={logs}",
+                      f"hydra.run.dir={logs / 'hydra'}", *extra, check=check)
 
 
 @pytest.mark.slow

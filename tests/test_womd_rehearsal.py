@@ -73,11 +73,16 @@ def test_script_refuses_a_folder_inside_the_project() -> None:
 
 
 def _pipeline(raw_parent: Path, data: Path, logs: Path, *extra: str, check: bool = True,
-              profile: str = "womd_rehearsal") -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, str(ROOT / "pipeline.py"), f"profile={profile}", f"paths.data_dir={data}",
-           f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'hydra'}", *extra]
-    run = subprocess.run(cmd, cwd=ROOT, env=without_ddp_env(ARMA_WOMD_REHEARSAL=str(raw_parent)),
-                         capture_output=True, text=True, timeout=600)
+              profile: str = "womd_rehearsal", in_process: bool = False) -> subprocess.CompletedProcess[str]:
+    """pipeline.py in a process of its own, its jobs too; ``in_process``: the pipeline and its jobs in this one."""
+    args = (f"profile={profile}", f"paths.data_dir={data}", f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'hydra'}",
+            *extra)
+    if in_process:
+        return run_script("pipeline.py", *args, "in_process=true", check=check, full_error=False,
+                          ARMA_WOMD_REHEARSAL=str(raw_parent))
+    run = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), *args], cwd=ROOT,
+                         env=without_ddp_env(ARMA_WOMD_REHEARSAL=str(raw_parent)), capture_output=True, text=True,
+                         timeout=600)
     if check:
         assert run.returncode == 0, run.stderr[-4000:]
     return run
@@ -124,17 +129,17 @@ def test_pipeline_refuses_bad_womd_input_at_start(rehearsal: Path, tmp_path: Pat
     without the split files, a file in a split that is not a Scenario TFRecord."""
     data, logs = tmp_path / "data", tmp_path / "outputs"
     cell = ("variant=foundation", "evals=[]")
-    gpu = _pipeline(tmp_path, data, logs, *cell, profile="gpu", check=False)
+    gpu = _pipeline(tmp_path, data, logs, *cell, profile="gpu", check=False, in_process=True)
     assert gpu.returncode == 2 and "error: data.raw_dir is not set" in gpu.stderr
 
     empty = tmp_path / "empty"
     (empty / "scenario").mkdir(parents=True)
-    run = _pipeline(empty, data, logs, *cell, check=False)
+    run = _pipeline(empty, data, logs, *cell, check=False, in_process=True)
     assert run.returncode == 2
     assert "error: data.splits.train.pattern='training/training.tfrecord*' matches no file" in run.stderr
 
     keep_test = f"profile.prepare=['data=womd','data.raw_dir={rehearsal}']"  # testing (history only) kept, cache on
-    history = _pipeline(rehearsal.parent, data, logs, *cell, keep_test, check=False)
+    history = _pipeline(rehearsal.parent, data, logs, *cell, keep_test, check=False, in_process=True)
     assert history.returncode == 2 and "error: data.splits.test: " in history.stderr
     assert "holds no frame after the current one" in history.stderr
 
@@ -144,7 +149,7 @@ def test_pipeline_refuses_bad_womd_input_at_start(rehearsal: Path, tmp_path: Pat
         (bad / split / f"{split}.tfrecord-00000-of-00001").symlink_to(next((rehearsal / split).iterdir()))
     text = bad / "validation" / "validation.tfrecord-00001-of-00001"
     text.write_text("scenario_id,x,y\n")  # e.g. a CSV export saved under the pattern
-    run = _pipeline(bad.parent, data, logs, *cell, check=False)
+    run = _pipeline(bad.parent, data, logs, *cell, check=False, in_process=True)
     assert run.returncode == 2
     assert f"error: {text}: not a Scenario TFRecord file (length CRC mismatch" in run.stderr
     assert not (logs / "paper" / "womd_rehearsal" / "train").exists() and not (data / "womd").exists()

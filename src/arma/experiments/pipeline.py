@@ -61,7 +61,8 @@ def train_job(root: Path, profile: Profile, variant: Variant, seed: int, common:
     return Job("train.py", train_dir(root, variant.name, seed), overrides, finished_key="fit")
 
 
-def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str, ...], dry: bool) -> Path:
+def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str, ...], dry: bool,
+                  in_process: bool = False) -> Path:
     """The benchmark list of the profile's data: the committed ``lists/`` file, else one mined into the profile's
     folder (once; the mining is deterministic)."""
     committed = scripts / "lists" / list_name(profile.data, "val")
@@ -70,7 +71,7 @@ def decision_list(scripts: Path, root: Path, profile: Profile, common: tuple[str
     mined = root / "lists" / committed.name
     if not mined.is_file():
         run_always("evaluate.py", [f"data={profile.data}", "eval=decision_list", f"eval.list={mined}", *common,
-                                   f"hydra.run.dir={root / 'lists' / 'mining'}"], scripts, dry)
+                                   f"hydra.run.dir={root / 'lists' / 'mining'}"], scripts, dry, in_process)
     return mined
 
 
@@ -90,22 +91,23 @@ def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
     bad = [t for t in evals if t not in EVAL_TASKS]
     if bad:
         raise UserError(f"evals: {bad[0]!r} is no evaluation (known: {list(EVAL_TASKS)})")
-    seed, dry = int(cfg.seed), bool(cfg.dry_run)
+    seed, dry, inline = int(cfg.seed), bool(cfg.dry_run), bool(cfg.in_process)
     root = profile_root(Path(cfg.paths.log_dir), profile)
     common = (f"paths.data_dir={cfg.paths.data_dir}",)
     done: dict[str, Any] = {}
     if cfg.prepare:
-        run_always("prepare.py",
-                   [*profile.prepare, *common, f"hydra.run.dir={root / 'prepare' / profile.data}"], scripts, dry)
+        run_always("prepare.py", [*profile.prepare, *common, f"hydra.run.dir={root / 'prepare' / profile.data}"],
+                   scripts, dry, inline)
     for variant in chain(variants, str(cfg.variant)):
         if variant.replay is not None or profile.fixed_checkpoint(variant.name):  # nothing to train
             continue
         job = train_job(root, profile, variant, seed, common)
-        done[str(job.run_dir)] = ensure(job, scripts, dry)
+        done[str(job.run_dir)] = ensure(job, scripts, dry, inline)
     for task in evals:
-        extra = (f"eval.list={decision_list(scripts, root, profile, common, dry)}",) if task == "decision" else ()
+        mined = decision_list(scripts, root, profile, common, dry, inline) if task == "decision" else None
+        extra = () if mined is None else (f"eval.list={mined}",)
         job = eval_job(root, profile, task, variants[str(cfg.variant)], seed, (*common, *extra))
-        done[str(job.run_dir)] = ensure(job, scripts, dry)
+        done[str(job.run_dir)] = ensure(job, scripts, dry, inline)
     log.info("cell %s seed %d (profile %s): %s", cfg.variant, seed, profile.name, done)
     return done
 

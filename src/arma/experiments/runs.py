@@ -23,6 +23,7 @@ from typing import Any
 from arma.utils.atomic import write_json_atomic
 from arma.utils.cli import EXIT_USER_ERROR
 from arma.utils.errors import UserError
+from arma.utils.inprocess import needs_process, run_entry_point
 
 log = logging.getLogger(__name__)
 
@@ -98,9 +99,17 @@ def run_lock(run_dir: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def ensure(job: Job, scripts: Path, dry_run: bool = False) -> str:
+def launch(command: list[str], scripts: Path, in_process: bool) -> int:
+    """Run ``command`` (``[python, <script>, *args]``) in ``scripts``; its exit status. ``in_process``: the script's
+    ``main`` in this process (:mod:`arma.utils.inprocess`), unless its arguments start processes of their own."""
+    if in_process and not needs_process(command[2:]):
+        return run_entry_point(Path(command[1]), command[2:])
+    return subprocess.run(command, cwd=scripts).returncode
+
+
+def ensure(job: Job, scripts: Path, dry_run: bool = False, in_process: bool = False) -> str:
     """Run ``job`` (in ``scripts``, the project root) unless it finished; returns ``skipped``, ``ran``, ``resumed``
-    or ``planned`` (dry run)."""
+    or ``planned`` (dry run). ``in_process``: see :func:`launch`."""
     with run_lock(job.run_dir):
         check_stamp(job)
         if is_finished(job):
@@ -115,23 +124,24 @@ def ensure(job: Job, scripts: Path, dry_run: bool = False) -> str:
         write_json_atomic(job.run_dir / STAMP, {"script": job.script, "overrides": list(job.overrides),
                                                 "fingerprint": job.fingerprint})
         log.info("%s: %s", "resuming" if resume else "running", " ".join(command))
-        done = subprocess.run(command, cwd=scripts)
-        if done.returncode != 0:
-            raise failed(f"{job.script} failed (exit {done.returncode}) for {job.run_dir}: {' '.join(command)}",
-                         done.returncode)
+        returncode = launch(command, scripts, in_process)
+        if returncode != 0:
+            raise failed(f"{job.script} failed (exit {returncode}) for {job.run_dir}: {' '.join(command)}",
+                         returncode)
         if not is_finished(job):
             raise RuntimeError(f"{job.script} exited 0 but {job.run_dir}/metrics.json is missing or has no "
                                f"{job.finished_key!r} section")
         return "resumed" if resume else "ran"
 
 
-def run_always(script: str, overrides: Sequence[str], scripts: Path, dry_run: bool = False) -> None:
+def run_always(script: str, overrides: Sequence[str], scripts: Path, dry_run: bool = False,
+               in_process: bool = False) -> None:
     """A job that is cheap when done and checks that itself (prepare.py skips complete shards)."""
     command = [sys.executable, str(scripts / script), *overrides]
     if dry_run:
         log.info("would run: %s", " ".join(command))
         return
     log.info("running: %s", " ".join(command))
-    done = subprocess.run(command, cwd=scripts)
-    if done.returncode != 0:
-        raise failed(f"{script} failed (exit {done.returncode}): {' '.join(command)}", done.returncode)
+    returncode = launch(command, scripts, in_process)
+    if returncode != 0:
+        raise failed(f"{script} failed (exit {returncode}): {' '.join(command)}", returncode)
