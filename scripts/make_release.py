@@ -4,7 +4,8 @@
     python scripts/make_release.py outputs/release/foundation foundation \
         --reproduce "python train.py experiment=release_foundation" \
         [--benchmarks decision=EVAL_RUN/metrics.json log=LOG_RUN/metrics.json ...] \
-        [--notes-from release/resume/foundation.json]
+        [--notes-from release/resume/foundation.json] \
+        [--curves release/curves/foundation-metrics.csv docs/images/foundation_curve.png ...]
 
 Each benchmark row is an evaluate.py run's metrics.json, named by ``NAME=`` or else by its run folder; its
 eval_identity.json beside it goes on the card with it. The release gates read the rows ``decision`` (the model on
@@ -46,11 +47,17 @@ def main() -> None:
                         help="[NAME=]<eval run>/metrics.json: evaluations whose figures go on the card")
     parser.add_argument("--notes-from", type=Path, default=None,
                         help="the run's release/resume/<name>.json: its notes on the run's history go on the card")
+    parser.add_argument("--curves", nargs="*", type=Path, default=[],
+                        help="files of the run's learning curves (release/curves/, docs/images/): named on the card")
     parser.add_argument("--out", type=Path, default=ROOT / "release")
     args = parser.parse_args()
     rows = dict(benchmark_row(spec) for spec in args.benchmarks)
     notes = json.loads(args.notes_from.read_text()).get("notes", []) if args.notes_from else []
-    ckpt, card = release_run(args.run_dir, args.name, args.out, args.reproduce, rows, notes)
+    missing = [str(p) for p in args.curves if not p.is_file()]
+    if missing:
+        raise SystemExit(f"error: --curves: no file {missing[0]}")
+    curves = [str(p.resolve().relative_to(ROOT)) if p.resolve().is_relative_to(ROOT) else str(p) for p in args.curves]
+    ckpt, card = release_run(args.run_dir, args.name, args.out, args.reproduce, rows, notes, curves)
     print(f"{ckpt} ({ckpt.stat().st_size / 1e6:.1f} MB), {card}")
 
 

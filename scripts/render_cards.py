@@ -71,6 +71,8 @@ def render_card(card: dict[str, Any]) -> list[str]:
         lines += _row_table(row, entry["metrics"])
     if card.get("notes"):
         lines += ["Notes on the run:", "", *(f"- {n}" for n in card["notes"]), ""]
+    if card.get("curves"):
+        lines += ["Learning curves: " + ", ".join(f"`{c}`" for c in card["curves"]) + ".", ""]
     return lines
 
 

@@ -239,7 +239,13 @@ def test_notes_on_a_run_s_history_survive_snapshots_and_reach_the_card(tiny_chec
     status = snapshot("then v2", "steps 0-4 on maps v1")  # a later snapshot adds its note, none twice
     assert status["notes"] == ["steps 0-4 on maps v1", "then v2"]
     assert status["resume"].endswith(f"ckpt_path={out / 'foundation-last.ckpt'}")
-    subprocess.run([sys.executable, str(ROOT / "scripts" / "make_release.py"), str(run), "foundation", "--reproduce",
-                    "python train.py experiment=tiny", "--notes-from", str(out / "foundation.json"), "--out",
-                    str(tmp_path / "release")], check=True, capture_output=True, cwd=ROOT)
-    assert json.loads((tmp_path / "release" / "foundation.json").read_text())["notes"] == status["notes"]
+    curve = out / "foundation-metrics.csv"  # the learning curve the snapshots merged, named on the card
+    release = [sys.executable, str(ROOT / "scripts" / "make_release.py"), str(run), "foundation", "--reproduce",
+               "python train.py experiment=tiny", "--notes-from", str(out / "foundation.json"), "--out",
+               str(tmp_path / "release"), "--curves", str(curve)]
+    subprocess.run(release, check=True, capture_output=True, cwd=ROOT)
+    card = json.loads((tmp_path / "release" / "foundation.json").read_text())
+    assert card["notes"] == status["notes"] and card["curves"] == [str(curve)]
+    assert f"Learning curves: `{curve}`." in _render_cards().render_card(card)
+    missing = subprocess.run([*release[:-1], str(tmp_path / "none.csv")], capture_output=True, text=True, cwd=ROOT)
+    assert missing.returncode != 0 and f"--curves: no file {tmp_path / 'none.csv'}" in missing.stderr

@@ -37,11 +37,12 @@ def _val_metrics(metrics: dict[str, Any]) -> dict[str, float]:
 
 
 def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
-                benchmarks: dict[str, Any] | None = None, notes: list[str] | None = None) -> tuple[Path, Path]:
+                benchmarks: dict[str, Any] | None = None, notes: list[str] | None = None,
+                curves: list[str] | None = None) -> tuple[Path, Path]:
     """Write ``<out_dir>/<name>.ckpt`` (weights only) and ``<name>.json`` (the model card) from the finished run
     ``run_dir`` (its ``checkpoints/last.ckpt``, ``config_resolved.yaml`` and ``metrics.json``); ``benchmarks``
     maps a row name to ``{"metrics": <metrics.json>, "eval": <eval_identity.json>}``; ``notes``: lines on the
-    run's history (a data change mid-run, ...) for the card."""
+    run's history (a data change mid-run, ...) for the card; ``curves``: the files of its learning curves."""
     ckpt_path, cfg_path, metrics_path = (run_dir / "checkpoints" / "last.ckpt", run_dir / "config_resolved.yaml",
                                          run_dir / "metrics.json")
     for path in (ckpt_path, cfg_path, metrics_path):
@@ -73,7 +74,7 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
         "machine": host, "val": val, "benchmarks": benchmarks or {},
         "gates": gates, "gates_met": gates_met(gates),
         "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob), "reproduce": reproduce,
-        "init_checkpoint": metrics.get("init_checkpoint"), "notes": list(notes or []),
+        "init_checkpoint": metrics.get("init_checkpoint"), "notes": list(notes or []), "curves": list(curves or []),
     }
     write_bytes_atomic(out_card, (json.dumps(card, indent=1, sort_keys=True) + "\n").encode())
     return out_ckpt, out_card
