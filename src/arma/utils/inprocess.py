@@ -53,7 +53,7 @@ def run_entry_point(script: Path, args: Sequence[str], env: Mapping[str, str] | 
             if isinstance(stop.code, str):
                 sys.stderr.write(stop.code + "\n")
             return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-        except BaseException:  # noqa: BLE001 - reported as a failed process reports it: traceback, exit 1
+        except Exception:  # noqa: BLE001 - reported as a failed process reports it: traceback, exit 1 (Ctrl-C stops)
             sys.stderr.write(traceback.format_exc())
             return 1
     return 0
