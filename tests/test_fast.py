@@ -93,7 +93,8 @@ def test_bf16_mixed_logits_stay_near_float32_and_invariant(neighbors: int) -> No
     keys = batch.agent_keys()
     with torch.no_grad():
         ref = model(batch)[keys]
-        with compiled_kernels(), torch.autocast("cpu", dtype=torch.bfloat16):
+        with compiled_kernels() as active, torch.autocast("cpu", dtype=torch.bfloat16):
+            assert active, "the compiled kernels fell back to the reference"  # entered under no_grad
             fast = model(batch)[keys]
             moved = model(se2(batch, angle=-0.7, shift=(-40.0, 95.0)))[keys]
     assert fast.dtype == torch.bfloat16  # the head ran in bf16

@@ -96,8 +96,9 @@ def use_compiled_kernels(enabled: bool) -> bool:
     if not enabled:
         return False
     kernels = {name: _compiled(fn) for name, fn in rope.REFERENCE_KERNELS.items()}
-    try:
-        _probe(kernels)
+    try:  # the probe runs backward in fp32, also when the caller is in no_grad / inference mode or autocast
+        with torch.inference_mode(False), torch.enable_grad(), torch.autocast("cpu", enabled=False):
+            _probe(kernels)
     except Exception as exc:  # noqa: BLE001 - any compiler failure means: run the reference
         warnings.warn(f"{KEY_PREFIX}.compile=true: torch.compile failed or disagreed with the reference here "
                       f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
