@@ -30,7 +30,7 @@ def test_a_user_error_returns_its_status_and_puts_the_process_back(tmp_path: Pat
         code = run_entry_point(ROOT / "tables.py", [f"root={tmp_path / 'missing'}", f"hydra.run.dir={tmp_path}"],
                                {**os.environ, "ARMA_PROBE": "1"})
     assert code == 2
-    assert err.getvalue().strip().splitlines()[-1] .startswith(f"error: root={tmp_path / 'missing'}: no such folder")
+    assert err.getvalue().strip().splitlines()[-1].startswith(f"error: root={tmp_path / 'missing'}: no such folder")
     assert _state() == before and "ARMA_PROBE" not in os.environ
 
 

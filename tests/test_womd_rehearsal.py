@@ -76,16 +76,9 @@ def _pipeline(raw_parent: Path, data: Path, logs: Path, *extra: str, check: bool
               profile: str = "womd_rehearsal", in_process: bool = False) -> subprocess.CompletedProcess[str]:
     """pipeline.py in a process of its own, its jobs too; ``in_process``: the pipeline and its jobs in this one."""
     args = (f"profile={profile}", f"paths.data_dir={data}", f"paths.log_dir={logs}", f"hydra.run.dir={logs / 'hydra'}",
-            *extra)
-    if in_process:
-        return run_script("pipeline.py", *args, "in_process=true", check=check, full_error=False,
-                          ARMA_WOMD_REHEARSAL=str(raw_parent))
-    run = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), *args], cwd=ROOT,
-                         env=without_ddp_env(ARMA_WOMD_REHEARSAL=str(raw_parent)), capture_output=True, text=True,
-                         timeout=600)
-    if check:
-        assert run.returncode == 0, run.stderr[-4000:]
-    return run
+            *extra, *(("in_process=true",) if in_process else ()))
+    return run_script("pipeline.py", *args, check=check, isolated=not in_process, full_error=False,
+                      ARMA_WOMD_REHEARSAL=str(raw_parent))
 
 
 @pytest.mark.slow
