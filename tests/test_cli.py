@@ -50,6 +50,7 @@ def _check_user_error(proc: subprocess.CompletedProcess[str], message: str) -> N
     ("generate.py", ["ckpt=missing.ckpt", "scene=val/0", "inject=[{agent: ego, frame: 10, action: fly, frames: 40}]"],
      "error: inject[0].action='fly': unknown meta-action"),
     ("pipeline.py", ["evals=[nope]"], "error: evals: 'nope' is no evaluation"),
+    ("pipeline.py", ["in_process=maybe"], "error: in_process='maybe': expected true or false"),
 ])
 def test_user_error_is_one_line_and_exit_2(script: str, overrides: list[str], message: str, tmp_path: Path) -> None:
     _check_user_error(_run(script, *overrides, tmp_path=tmp_path), message)

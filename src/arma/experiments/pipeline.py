@@ -91,7 +91,10 @@ def run_cell(cfg: DictConfig, scripts: Path) -> dict[str, Any]:
     bad = [t for t in evals if t not in EVAL_TASKS]
     if bad:
         raise UserError(f"evals: {bad[0]!r} is no evaluation (known: {list(EVAL_TASKS)})")
-    seed, dry, inline = int(cfg.seed), bool(cfg.dry_run), bool(cfg.in_process)
+    for key in ("prepare", "dry_run", "in_process"):
+        if not isinstance(cfg[key], bool):
+            raise UserError(f"{key}={cfg[key]!r}: expected true or false")
+    seed, dry, inline = int(cfg.seed), cfg.dry_run, cfg.in_process
     root = profile_root(Path(cfg.paths.log_dir), profile)
     common = (f"paths.data_dir={cfg.paths.data_dir}",)
     done: dict[str, Any] = {}
