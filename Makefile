@@ -41,8 +41,8 @@ demo: $(STAMP)
 	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra \
 		'caption="make demo: a few training steps on a small dataset; the numbers check that the chain runs and measure nothing"'
 	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO_CKPT) scene=val/0 \
-		$(DEMO_INJECT) num_rollouts=6 viewer=true hydra.run.dir=$(DEMO)/generate
-	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts.png and viewer.html"
+		$(DEMO_INJECT) num_rollouts=6 viewer=true compare=true hydra.run.dir=$(DEMO)/generate
+	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts_compare.png and viewer.html"
 
 # Every paper table (sweeps/table/*.yaml) on the default SUMO data in the CPU profile (PROFILE=gpu: the paper's
 # settings on WOMD; PROFILE=womd_rehearsal: that chain on a WOMD-format rehearsal dataset made here, on 2 cores):

@@ -32,6 +32,9 @@ seed: 0
 # by frame, with the judge's verdict on the ego per sample; with injections it shows them next to the same rollouts
 # without the injections (same seed), which it saves as rollouts_sampled.npz.
 viewer: false
+# true with injections: also the same seeds without them (rollouts_sampled.npz), drawn side by side with the
+# injected run as rollouts_compare.png, each panel titled with how many samples perform the injected class.
+compare: false
 sampling:
   temperature: 1.0         # 0 = greedy
   top_k: 0                 # 0 = all classes

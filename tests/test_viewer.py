@@ -11,12 +11,16 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from helpers import run_script
+from helpers import ROOT, run_script
+from hydra import compose, initialize_config_dir
 from matplotlib.colors import to_hex
 
+from arma.evaluation.generate import comparison_panels, load_scene
 from arma.labels.meta_action import META_ACTION_NAMES, MetaAction
+from arma.preprocess.cache import sample_files
 from arma.viz.rollouts import META_ACTION_COLORS
 from arma.viz.viewer import DECIMALS, PAYLOAD_ID
 
@@ -46,10 +50,12 @@ def _payload(page: str) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def injected_run(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
                  tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """generate.py viewer=true with a left lane change injected on the ego (the session's tiny meta checkpoint)."""
+    """generate.py viewer=true compare=true with a left lane change injected on the ego (the session's tiny meta
+    checkpoint)."""
     inject = (f"inject=[{{agent: ego, frame: {INJECT_FRAME}, action: left_lane_change, "
               f"frames: {INJECT_FRAMES}}}]")
-    return _generate(sumo_tiny_root, tiny_checkpoints["meta"], tmp_path_factory.mktemp("viewer"), inject)
+    return _generate(sumo_tiny_root, tiny_checkpoints["meta"], tmp_path_factory.mktemp("viewer"), inject,
+                     "compare=true")
 
 
 def _check_set(view: dict[str, Any], z: np.lib.npyio.NpzFile) -> None:
@@ -115,6 +121,44 @@ def test_viewer_embeds_the_injected_and_the_sampled_rollouts(injected_run: Path)
     assert colors[LANE_CHANGE] in page
     assert payload["map"]["lane"] and payload["map"]["edge"]
     assert all(len(line) % 2 == 0 and len(line) >= 2 for lines in payload["map"].values() for line in lines)
+
+
+def test_compare_picture_puts_the_injected_run_beside_the_same_seeds_with_the_judged_counts(
+        injected_run: Path) -> None:
+    image = mpimg.imread(injected_run / "rollouts_compare.png")  # [H, W, 4]
+    assert image.shape[1] > 1.8 * image.shape[0] and image[..., :3].std() > 0.05  # two panels, drawn
+    performed = [sum(v["performed"] for v in s["verdicts"]) for s in _payload(
+        (injected_run / "viewer.html").read_text(encoding="utf-8"))["sets"]]  # [injected, sampled]
+    titles = (f"left_lane_change injected into the ego, frames {INJECT_FRAME}..{INJECT_FRAME + INJECT_FRAMES - 1}: "
+              f"ego performs left_lane_change in {performed[0]}/{ROLLOUTS} samples | same seeds, no injection: "
+              f"ego performs left_lane_change in {performed[1]}/{ROLLOUTS} samples")
+    assert f"rollouts_compare.png ({titles})" in (injected_run / "generate.log").read_text(encoding="utf-8")
+
+
+def test_compare_titles_count_each_panel_on_its_own_run(sumo_tiny_root: Path, injected_run: Path) -> None:
+    """Each title counts the samples of the run drawn under it: here the plain run keeps its first sample only."""
+    injected = dict(np.load(injected_run / "rollouts.npz"))
+    plain = {k: v[:1] if k in ("states", "valid", "tokens", "meta_actions") else v
+             for k, v in np.load(injected_run / "rollouts_sampled.npz").items()}
+    verdicts = [s["verdicts"] for s in _payload((injected_run / "viewer.html").read_text(encoding="utf-8"))["sets"]]
+    sample_path = sample_files(sorted((sumo_tiny_root / "sumo_tiny" / "val").glob("cache-*"))[0])[0]
+    scene = load_scene(sample_path, str(injected["scenario_id"]), "val/0")
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("generate", overrides=["data=sumo_tiny", f"paths.data_dir={sumo_tiny_root}", "ckpt=none"])
+    titles = list(comparison_panels(cfg, scene, {"injected": injected, "sampled": plain}))
+    assert titles[0].endswith(f": ego performs left_lane_change in {sum(v['performed'] for v in verdicts[0])}/"
+                              f"{ROLLOUTS} samples")
+    first = int(verdicts[1][0]["performed"])
+    assert titles[1] == f"same seeds, no injection: ego performs left_lane_change in {first}/1 samples"
+
+
+def test_compare_without_an_injection_draws_no_pair(sumo_tiny_root: Path, tiny_checkpoints: dict[str, Path],
+                                                    tmp_path: Path) -> None:
+    out = tmp_path / "plain"
+    run_script("generate.py", f"ckpt={tiny_checkpoints['meta']}", "data=sumo_tiny", f"paths.data_dir={sumo_tiny_root}",
+               f"hydra.run.dir={out}", f"num_rollouts={ROLLOUTS}", f"num_steps={STEPS}", "scene=val/0", "compare=true")
+    assert (out / "rollouts.png").is_file() and not (out / "rollouts_compare.png").exists()
+    assert "compare=true draws nothing without an inject" in (out / "generate.log").read_text(encoding="utf-8")
 
 
 def test_viewer_of_a_foundation_run_has_one_set_and_verdicts_without_target(

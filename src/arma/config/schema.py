@@ -240,6 +240,7 @@ class GenerateApp(Common):
     others: str
     seed: int
     viewer: NotRequired[bool]
+    compare: NotRequired[bool]
     sampling: SamplingConfig
     speed: SpeedConfig
     device: str

@@ -1,7 +1,8 @@
 """`python generate.py ckpt=<run>/checkpoints/last.ckpt scene=val/3 'inject=[{agent: ego, frame: 10, ...}]'`:
 R rollouts of one cached scene under a meta-action plan, saved as ``rollouts.npz`` and drawn as ``rollouts.png``;
 ``viewer=true`` adds ``viewer.html`` (with injections next to the same rollouts without them, ``rollouts_sampled.npz``,
-and the judge's verdict on the ego per sample).
+and the judge's verdict on the ego per sample); ``compare=true`` with injections draws both side by side as
+``rollouts_compare.png``, each panel titled with how many samples the judge finds performing the injected class.
 
 Every checkpoint kind works: a foundation generates without meta-actions (and refuses injections), the meta-action
 kinds sample, replay (``log``) or take injected meta-actions, the regression baseline samples its commands.
@@ -37,14 +38,15 @@ from arma.rollout.policy import Policy
 from arma.training.collate import TrainBatch, collate_samples
 from arma.utils.atomic import write_npz_atomic
 from arma.utils.errors import MissingInputError, UserError
-from arma.viz.rollouts import render_rollouts
+from arma.viz.rollouts import render_rollout_pair, render_rollouts
 from arma.viz.viewer import RolloutSet, write_viewer
 
 log = logging.getLogger(__name__)
 
 NPZ_NAME = "rollouts.npz"
 PNG_NAME = "rollouts.png"
-SAMPLED_NPZ_NAME = "rollouts_sampled.npz"  # viewer=true with injections: the same rollouts without them
+SAMPLED_NPZ_NAME = "rollouts_sampled.npz"  # viewer / compare with injections: the same rollouts without them
+COMPARE_PNG_NAME = "rollouts_compare.png"  # compare=true with injections: injected beside the same seeds without
 VIEWER_NAME = "viewer.html"
 FOUNDATION = "foundation"
 
@@ -66,6 +68,7 @@ class GenerateOptions:
     sampling: SamplingConfig
     device: torch.device
     viewer: bool = False
+    compare: bool = False
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,7 @@ class GenerateOutput:
     png: Path
     viewer: Path | None = None
     sampled_npz: Path | None = None
+    compare_png: Path | None = None
 
 
 def _positive_int(value: Any, key: str, minimum: int = 1) -> int:
@@ -131,15 +135,20 @@ def parse_options(cfg: DictConfig) -> GenerateOptions:
     seed = cfg.seed
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise UserError(f"seed={seed!r}: must be an integer")
-    viewer = cfg.get("viewer", False)
-    if not isinstance(viewer, bool):
-        raise UserError(f"viewer={viewer!r}: must be true or false")
+    viewer, compare = _flag(cfg, "viewer"), _flag(cfg, "compare")
     return GenerateOptions(
         ckpt=Path(str(cfg.ckpt)), split=split, scene=ref, inject=inject, injections=parse_injections(inject),
         num_rollouts=_positive_int(cfg.num_rollouts, "num_rollouts"),
         num_steps=_positive_int(cfg.num_steps, "num_steps"),
         ego=_source(cfg.ego, "ego"), others=_source(cfg.others, "others"), seed=seed,
-        sampling=_sampling(cfg.sampling), device=parse_device(cfg.device), viewer=viewer)
+        sampling=_sampling(cfg.sampling), device=parse_device(cfg.device), viewer=viewer, compare=compare)
+
+
+def _flag(cfg: DictConfig, key: str) -> bool:
+    value = cfg.get(key, False)
+    if not isinstance(value, bool):
+        raise UserError(f"{key}={value!r}: must be true or false")
+    return value
 
 
 def split_cache(cfg: DictConfig, split: str) -> Path:
@@ -386,16 +395,41 @@ def run_generate(cfg: DictConfig) -> GenerateOutput:
                           out / PNG_NAME, title)
     log.info("rollouts: %s", npz)
     log.info("picture: %s", png)
-    if not options.viewer:
-        return GenerateOutput(npz=npz, png=png)
-    runs, sampled_npz = {"sampled": arrays}, None
-    if options.injections:
+    runs, sampled_npz, compare_png = {"sampled": arrays}, None, None
+    if options.injections and (options.viewer or options.compare):
         sampled = generate_arrays(policy, batch, sample, dataclasses.replace(options, inject=[], injections=[]), nets,
                                   sources)
         sampled_npz = out / SAMPLED_NPZ_NAME
         write_npz_atomic(sampled_npz, sampled)
         runs = {"injected": arrays, "sampled": sampled}
         log.info("rollouts without the injections: %s", sampled_npz)
-    viewer = write_rollout_viewer(cfg, scene, runs, out / VIEWER_NAME, title)
-    log.info("viewer: %s", viewer)
-    return GenerateOutput(npz=npz, png=png, viewer=viewer, sampled_npz=sampled_npz)
+    if options.compare and sampled_npz is not None:
+        panels = comparison_panels(cfg, scene, runs)
+        compare_png = render_rollout_pair(scene, panels, batch.current_index, out / COMPARE_PNG_NAME)
+        log.info("injected beside the same seeds without: %s (%s)", compare_png, " | ".join(panels))
+    elif options.compare:
+        log.warning("compare=true draws nothing without an inject: there is no run to compare with")
+    viewer = write_rollout_viewer(cfg, scene, runs, out / VIEWER_NAME, title) if options.viewer else None
+    if viewer is not None:
+        log.info("viewer: %s", viewer)
+    return GenerateOutput(npz=npz, png=png, viewer=viewer, sampled_npz=sampled_npz, compare_png=compare_png)
+
+
+def comparison_panels(cfg: DictConfig, scene: Scene, runs: Mapping[str, Mapping[str, np.ndarray]]
+                      ) -> dict[str, Mapping[str, np.ndarray]]:
+    """The injected and the plain run keyed by their panel titles: what was injected, and in how many samples the
+    judge finds the ego performing the injected class (the first one injected on it) in each run."""
+    injected, sampled = runs["injected"], runs["sampled"]
+    target = ego_target(injected)
+    if target is None:
+        return {"injected (not on the ego)": injected, "same seeds, no injection": sampled}
+    name, current = META_ACTION_NAMES[target], int(injected["current_index"])
+    forced = np.flatnonzero(injected["injected_action"][int(injected["ego_index"])] == target)
+    span = f"frames {current + forced[0]}..{current + forced[-1]}"
+
+    def performed(arrays: Mapping[str, np.ndarray]) -> str:
+        done = judge_rollouts(cfg, scene, arrays, target).performed
+        return f"ego performs {name} in {int(done.sum())}/{done.shape[0]} samples"
+
+    return {f"{name} injected into the ego, {span}: {performed(injected)}": injected,
+            f"same seeds, no injection: {performed(sampled)}": sampled}
