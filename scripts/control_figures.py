@@ -4,13 +4,14 @@
         the follow rate per class of each eval=decision run: injected, without injection, counterfactual
     python scripts/control_figures.py pairs CKPT [--out docs/images] [--data sumo]
         per benchmark class, the first scene of the decision list with that target: the ego's 10 samples with the
-        target injected (paper protocol) beside the same seeds with no injection (generate.py, viewer=true)
+        target injected (paper protocol) beside the same seeds with no injection (generate.py compare=true)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -22,14 +23,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from arma.data.scene import Scene  # noqa: E402
 from arma.evaluation.decision_list import list_name, read_list  # noqa: E402
-from arma.evaluation.generate import NPZ_NAME, SAMPLED_NPZ_NAME, scene_file  # noqa: E402
-from arma.evaluation.scenes import cache_index  # noqa: E402
+from arma.evaluation.generate import COMPARE_PNG_NAME  # noqa: E402
 from arma.labels.meta_action import META_ACTION_NAMES  # noqa: E402
 from arma.metrics.decision import DECISION_CLASSES  # noqa: E402
 from arma.viz.render import save_figure  # noqa: E402
-from arma.viz.rollouts import render_rollout_pair  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SERIES = (("sample_follow_rate", "injected"), ("free_follow_rate", "no injection"),
@@ -60,10 +58,8 @@ def bars(out: Path, runs: list[Path]) -> Path:
 
 
 def pairs(ckpt: str, out: Path, data: str) -> list[Path]:
-    """One PNG per benchmark class (``control_<class>.png``), drawn from generate.py's own runs."""
+    """One PNG per benchmark class (``control_<class>.png``): generate.py's own ``compare=true`` picture."""
     listed = read_list(ROOT / "lists" / list_name(data, "val"))
-    index = {sid: path for cache in sorted((ROOT / "data" / data / "val").glob("cache-*"))
-             for sid, path in cache_index(cache).items()}
     written = []
     with tempfile.TemporaryDirectory() as tmp:
         for target in (int(c) for c in DECISION_CLASSES):
@@ -72,13 +68,10 @@ def pairs(ckpt: str, out: Path, data: str) -> list[Path]:
             run = Path(tmp) / name
             inject = f"inject=[{{agent: ego, frame: 10, action: {name}, frames: 1}}]"
             subprocess.run([sys.executable, str(ROOT / "generate.py"), f"data={data}", f"ckpt={ckpt}",
-                            f"scene=val/{scene_id}", inject, "num_rollouts=10", "viewer=true",
+                            f"scene=val/{scene_id}", inject, "num_rollouts=10", "compare=true",
                             f"hydra.run.dir={run}"], cwd=ROOT, check=True)
-            injected, sampled = np.load(run / NPZ_NAME), np.load(run / SAMPLED_NPZ_NAME)
-            scene = Scene.load(scene_file(index[scene_id]))
-            written.append(render_rollout_pair(scene, {f"{name} injected at the current frame": injected,
-                                                       "same seeds, no injection": sampled},
-                                               int(injected["current_index"]), out / f"control_{name}.png"))
+            out.mkdir(parents=True, exist_ok=True)
+            written.append(Path(shutil.copyfile(run / COMPARE_PNG_NAME, out / f"control_{name}.png")))
     return written
 
 

@@ -284,6 +284,25 @@ def test_run_killed_mid_epoch_resumes_to_the_same_weights(sumo_tiny_root: Path, 
     assert _logged(killed) == _logged(straight)  # the CSV keeps the first session's rows, none twice
 
 
+def test_last_checkpoint_holds_the_final_step_when_the_last_validation_saves_no_best(sumo_tiny_root: Path,
+                                                                                      tmp_path: Path) -> None:
+    """The batch before a validation leaves its checkpoint to the validation's end; where that validation saves
+    no best checkpoint (monitoring the step, min: only the first one is best), last.ckpt still reaches the final
+    step (it stopped one step short, at the step checkpoint before, while the validation's end saved nothing)."""
+    steps = 4
+    out = tmp_path / "run"
+    run_script("train.py", "experiment=tiny", f"paths.data_dir={sumo_tiny_root}", "trainer.limit_val_batches=1",
+               "loader.limit_scenes.val=2", "trainer.max_epochs=null", f"trainer.max_steps={steps}",
+               "+trainer.val_check_interval=2", "trainer.check_val_every_n_epoch=null",
+               "callbacks.step_checkpoint.every_n_train_steps=1", "callbacks.model_checkpoint.monitor=step",
+               "callbacks.model_checkpoint.mode=min",
+               f"hydra.run.dir={out}")
+    assert torch.load(out / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)[
+        "global_step"] == steps
+    assert json.loads((out / "metrics.json").read_text())["global_step"] == steps
+    assert [p.name for p in (out / "checkpoints").glob("best-*")] == ["best-epoch000-step000002.ckpt"]
+
+
 def test_step_checkpoint_resumes_the_state_of_a_plain_model_checkpoint() -> None:
     """Runs checkpointed before the step checkpoint had its own class keep its callback state on resume."""
     from lightning.pytorch.callbacks import ModelCheckpoint

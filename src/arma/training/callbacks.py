@@ -114,7 +114,12 @@ class StepCheckpoint(ModelCheckpoint):
 
     Lightning resumes a checkpoint written at a batch's end past that batch, validation included: a run killed
     during the validation that follows would resume without it, and its row and best checkpoint never come.
+    ``ModelCheckpoint`` writes last.ckpt after a validation only when the validation saved a best checkpoint, so
+    a deferred batch gets its last.ckpt here once the validation has ended: otherwise a run whose last validation
+    does not improve would end with a last.ckpt up to N steps short of its final weights.
     """
+
+    _deferred_step: int | None = None
 
     @property
     def state_key(self) -> str:
@@ -125,8 +130,15 @@ class StepCheckpoint(ModelCheckpoint):
                            batch_idx: int) -> None:
         epoch_loop = trainer.fit_loop.epoch_loop
         if epoch_loop._should_check_val_fx(trainer.fit_loop._data_fetcher):  # the very test Lightning runs next
+            self._deferred_step = trainer.global_step
             return
         super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_validation_end(trainer, pl_module)
+        deferred, self._deferred_step = self._deferred_step, None
+        if deferred == trainer.global_step and not self._should_skip_saving_checkpoint(trainer):
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
 
 
 class StepLogRow(Callback):
