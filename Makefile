@@ -36,11 +36,15 @@ $(STAMP): pyproject.toml
 # and injected vs sampled rollouts of one scene (picture and HTML viewer).
 # The demo's rollouts: the released meta model once there is one, else the demo's own few-step model.
 DEMO_CKPT = $(if $(wildcard release/meta.ckpt),release/meta.ckpt,$(DEMO)/train/meta-s0/checkpoints/last.ckpt)
+# With the released model, a val scene whose ego turns right from the right lane, where the demo list names a left
+# lane change as a counterfactual: of the list's four such scenes, the one where the injected run and the plain one
+# differ most (5 of 6 samples change lanes against 0 of 6 at seed 0; the model's benchmark rates: docs/models.md).
+DEMO_SCENE = $(if $(wildcard release/meta.ckpt),val/sumo-val-00000-01470-v198,val/0)
 demo: $(STAMP)
 	$(BIN)/python pipeline.py profile=demo variant=meta 'evals=[decision]' hydra.run.dir=$(DEMO)/pipeline
 	$(BIN)/python tables.py profile=demo 'tables=[table2]' hydra.run.dir=$(DEMO)/tables/hydra \
 		'caption="make demo: a few training steps on a small dataset; the numbers check that the chain runs and measure nothing"'
-	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO_CKPT) scene=val/0 \
+	$(BIN)/python generate.py data=sumo_demo ckpt=$(DEMO_CKPT) scene=$(DEMO_SCENE) \
 		$(DEMO_INJECT) num_rollouts=6 viewer=true compare=true hydra.run.dir=$(DEMO)/generate
 	@echo "demo done: table $(DEMO)/tables/tables.md, rollouts $(DEMO)/generate/rollouts_compare.png and viewer.html"
 

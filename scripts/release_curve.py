@@ -39,10 +39,13 @@ def read_curve(path: Path, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def log_fit(steps: np.ndarray, values: np.ndarray, points: int) -> tuple[float, float] | None:
-    """(a, b) of ``a + b·ln(step)`` fitted to the last ``points`` entries, or None with fewer than 3."""
+    """(a, b) of ``a + b·ln(step)`` fitted to the last ``points`` entries past step 0 (where ln is not defined: a
+    staged run's step 0 is its foundation), or None with fewer than 3."""
+    steps, values = steps[-points:], values[-points:]
+    steps, values = steps[steps > 0], values[steps > 0]
     if len(steps) < 3:
         return None
-    x, y = np.log(steps[-points:].astype(float)), values[-points:]
+    x, y = np.log(steps.astype(float)), values
     b, a = np.polyfit(x, y, 1)
     return float(a), float(b)
 

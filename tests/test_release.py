@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,22 @@ def test_a_run_becomes_a_weights_only_checkpoint_with_its_card(tiny_checkpoints:
     assert card["trained_on"]["data"] == "sumo_tiny" and card["stage"] == "meta"
     assert card["fit_seconds"] > 0 and card["machine"]["cores"] >= 1 and card["reproduce"].startswith("python")
     assert all(k.startswith("val/") for k in card["val"]) and card["val"]
+
+
+def test_a_card_counts_the_steps_of_its_weights_and_notes_a_run_that_went_on(tiny_checkpoints: dict[str, Path],
+                                                                            tmp_path: Path) -> None:
+    """A last.ckpt short of the run's end (metrics.json) is what the card describes: its steps, and a note."""
+    run = tmp_path / "run"
+    shutil.copytree(tiny_checkpoints["foundation"].parent.parent, run)
+    state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    ended = json.loads((run / "metrics.json").read_text())["global_step"]
+    state["global_step"] = ended - 1
+    torch.save(state, run / "checkpoints" / "last.ckpt")
+    card = json.loads(release_run(run, "foundation", tmp_path / "release", "python train.py")[1].read_text())
+    assert card["steps"] == ended - 1
+    assert card["notes"] == [f"The run ended at step {ended}, its last.ckpt (these weights) at step {ended - 1}: the "
+                             f"val metrics are the run's last validation, at step {ended}, and the fit seconds those "
+                             "of the whole run."]
 
 
 def test_release_names_and_unreadable_files(tiny_checkpoints: dict[str, Path], tmp_path: Path) -> None:
@@ -111,6 +128,8 @@ def test_the_release_curve_extrapolates_a_log_linear_rise_and_draws_it(tmp_path:
     assert got.tolist() == steps and elapsed.tolist() == [s * 2.0 for s in steps]  # the train-only row left out
     a, b = curve.log_fit(got, values, 5)
     assert a == pytest.approx(0.4) and b == pytest.approx(0.02)
+    assert curve.log_fit(np.array([0, *got]), np.array([0.0, *values]), 5) == pytest.approx((a, b))  # step 0 left out
+    assert curve.log_fit(np.array([0, 1500, 2975]), np.array([0.0, 0.1, 0.2]), 5) is None  # two points past 0
     lines = curve.draw(tmp_path / "c.png", [csv_path], ["val/token_acc"], {"val/token_acc": 0.6}, 8000, 2, 5)
     assert (tmp_path / "c.png").stat().st_size > 0
     assert f"{0.4 + 0.02 * np.log(8000):.4f}" in lines[1] and "2.22 core-hours" in lines[0]  # 3998 s × 2 cores

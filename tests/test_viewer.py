@@ -21,7 +21,7 @@ from matplotlib.colors import to_hex
 from arma.evaluation.generate import comparison_panels, load_scene
 from arma.labels.meta_action import META_ACTION_NAMES, MetaAction
 from arma.preprocess.cache import sample_files
-from arma.viz.rollouts import META_ACTION_COLORS
+from arma.viz.rollouts import META_ACTION_COLORS, focus_points
 from arma.viz.viewer import DECIMALS, PAYLOAD_ID
 
 pytestmark = pytest.mark.slow
@@ -133,6 +133,17 @@ def test_compare_picture_puts_the_injected_run_beside_the_same_seeds_with_the_ju
               f"ego performs left_lane_change in {performed[0]}/{ROLLOUTS} samples | same seeds, no injection: "
               f"ego performs left_lane_change in {performed[1]}/{ROLLOUTS} samples")
     assert f"rollouts_compare.png ({titles})" in (injected_run / "generate.log").read_text(encoding="utf-8")
+
+
+def test_compare_frames_the_ego_s_samples_of_both_runs(injected_run: Path) -> None:
+    runs = {name: np.load(injected_run / f) for name, f in (("injected", "rollouts.npz"),
+                                                            ("sampled", "rollouts_sampled.npz"))}
+    ego = int(runs["injected"]["ego_index"])
+    points = focus_points(runs, ego, CURRENT)  # [M, 2]
+    assert points.shape == (2 * ROLLOUTS * (STEPS + 1), 2)  # the ego's alone, valid over the whole rollout
+    for arrays in runs.values():
+        future = arrays["states"][:, ego, CURRENT:, :2].reshape(-1, 2)
+        assert {tuple(p) for p in future} <= {tuple(p) for p in points}
 
 
 def test_compare_titles_count_each_panel_on_its_own_run(sumo_tiny_root: Path, injected_run: Path) -> None:

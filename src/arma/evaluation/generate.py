@@ -2,7 +2,8 @@
 R rollouts of one cached scene under a meta-action plan, saved as ``rollouts.npz`` and drawn as ``rollouts.png``;
 ``viewer=true`` adds ``viewer.html`` (with injections next to the same rollouts without them, ``rollouts_sampled.npz``,
 and the judge's verdict on the ego per sample); ``compare=true`` with injections draws both side by side as
-``rollouts_compare.png``, each panel titled with how many samples the judge finds performing the injected class.
+``rollouts_compare.png`` framed on the ego, each panel titled with how many samples the judge finds performing the
+injected class.
 
 Every checkpoint kind works: a foundation generates without meta-actions (and refuses injections), the meta-action
 kinds sample, replay (``log``) or take injected meta-actions, the regression baseline samples its commands.
@@ -405,7 +406,8 @@ def run_generate(cfg: DictConfig) -> GenerateOutput:
         log.info("rollouts without the injections: %s", sampled_npz)
     if options.compare and sampled_npz is not None:
         panels = comparison_panels(cfg, scene, runs)
-        compare_png = render_rollout_pair(scene, panels, batch.current_index, out / COMPARE_PNG_NAME)
+        compare_png = render_rollout_pair(scene, panels, batch.current_index, out / COMPARE_PNG_NAME,
+                                          focus=int(arrays["ego_index"]))
         log.info("injected beside the same seeds without: %s (%s)", compare_png, " | ".join(panels))
     elif options.compare:
         log.warning("compare=true draws nothing without an inject: there is no run to compare with")

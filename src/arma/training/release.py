@@ -36,6 +36,14 @@ def _val_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     return {k: v for k, v in sorted((metrics.get("fit") or {}).items()) if k.startswith("val/")}
 
 
+def _short_checkpoint_note(steps: int, run_steps: Any) -> list[str]:
+    """A card note where last.ckpt stops short of the run's end (metrics.json's global_step), else none."""
+    if run_steps is None or int(run_steps) == steps:
+        return []
+    return [f"The run ended at step {int(run_steps)}, its last.ckpt (these weights) at step {steps}: the val metrics "
+            f"are the run's last validation, at step {int(run_steps)}, and the fit seconds those of the whole run."]
+
+
 def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
                 benchmarks: dict[str, Any] | None = None, notes: list[str] | None = None,
                 curves: list[str] | None = None) -> tuple[Path, Path]:
@@ -59,7 +67,8 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
     blob = buffer.getvalue()
     out_ckpt, out_card = out_dir / f"{name}.ckpt", out_dir / f"{name}.json"
     write_bytes_atomic(out_ckpt, blob)
-    steps = int(metrics.get("global_step", checkpoint.get("global_step", 0)))
+    steps = int(checkpoint.get("global_step", metrics.get("global_step", 0)))  # the steps of the weights released
+    notes = [*(notes or []), *_short_checkpoint_note(steps, metrics.get("global_step"))]
     world = int(metrics.get("world_size", 1))
     seconds = metrics.get("fit_seconds_all_sessions") or metrics.get("train_seconds")
     host = machine()

@@ -135,13 +135,22 @@ def render_rollouts(scene: Scene, states: np.ndarray, valid: np.ndarray, meta_ac
     return save_figure(fig, out)
 
 
+def focus_points(runs: Mapping[str, Mapping[str, np.ndarray]], row: int, current: int) -> np.ndarray:
+    """Every valid position of agent ``row`` from the current frame on, over all samples of all runs: [M, 2]."""
+    return np.concatenate([arrays["states"][:, row, current:, :2][arrays["valid"][:, row, current:]]
+                           for arrays in runs.values()], axis=0)
+
+
 def render_rollout_pair(scene: Scene, runs: Mapping[str, Mapping[str, np.ndarray]], current: int, out: str | Path,
-                        margin: float = 15.0) -> Path:
+                        margin: float = 15.0, focus: int | None = None) -> Path:
     """Side-by-side panels of the same scene's rollouts, one per run (e.g. the target injected, and the same seed
     without it); each run holds generate.py's arrays (states, valid, meta_actions, injected_action,
-    agent_index)."""
+    agent_index). ``focus``: an agent row whose samples (of every run) all panels frame alike, instead of
+    every agent's."""
     fig, axes = plt.subplots(1, len(runs), figsize=(7 * len(runs), 6.5), dpi=110, squeeze=False)
     for ax, (title, arrays) in zip(axes[0], runs.items(), strict=True):
         draw_rollouts(ax, scene, arrays["states"], arrays["valid"], arrays["meta_actions"],
                       arrays["injected_action"] >= 0, arrays["agent_index"], current, title, margin)
+        if focus is not None:
+            square_view(ax, focus_points(runs, focus, current), margin)
     return save_figure(fig, out)
