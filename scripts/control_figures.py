@@ -60,6 +60,7 @@ def bars(out: Path, runs: list[Path]) -> Path:
 def pairs(ckpt: str, out: Path, data: str) -> list[Path]:
     """One PNG per benchmark class (``control_<class>.png``): generate.py's own ``compare=true`` picture."""
     listed = read_list(ROOT / "lists" / list_name(data, "val"))
+    out.mkdir(parents=True, exist_ok=True)
     written = []
     with tempfile.TemporaryDirectory() as tmp:
         for target in (int(c) for c in DECISION_CLASSES):
@@ -70,7 +71,6 @@ def pairs(ckpt: str, out: Path, data: str) -> list[Path]:
             subprocess.run([sys.executable, str(ROOT / "generate.py"), f"data={data}", f"ckpt={ckpt}",
                             f"scene=val/{scene_id}", inject, "num_rollouts=10", "compare=true",
                             f"hydra.run.dir={run}"], cwd=ROOT, check=True)
-            out.mkdir(parents=True, exist_ok=True)
             written.append(Path(shutil.copyfile(run / COMPARE_PNG_NAME, out / f"control_{name}.png")))
     return written
 

@@ -83,7 +83,7 @@ def release_run(run_dir: Path, name: str, out_dir: Path, reproduce: str,
         "machine": host, "val": val, "benchmarks": benchmarks or {},
         "gates": gates, "gates_met": gates_met(gates),
         "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob), "reproduce": reproduce,
-        "init_checkpoint": metrics.get("init_checkpoint"), "notes": list(notes or []), "curves": list(curves or []),
+        "init_checkpoint": metrics.get("init_checkpoint"), "notes": notes, "curves": list(curves or []),
     }
     write_bytes_atomic(out_card, (json.dumps(card, indent=1, sort_keys=True) + "\n").encode())
     return out_ckpt, out_card
