@@ -55,6 +55,8 @@ def main() -> None:
     parser.add_argument("--note", action="append", default=[])
     parser.add_argument("--out", type=Path, default=ROOT / "release" / "resume")
     args = parser.parse_args()
+    if "ckpt_path=" in args.resume:
+        parser.error(f"--resume {args.resume!r}: give the run's command without ckpt_path= (the snapshot's is added)")
     status_path = args.out / f"{args.name}.json"
     notes = json.loads(status_path.read_text()).get("notes", []) if status_path.is_file() else []
     checkpoint = torch.load(args.run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)

@@ -402,6 +402,10 @@ def test_staged_run_from_the_env_cache_trains_as_without_it(sumo_tiny_root: Path
     a, b = (json.loads((run / "metrics.json").read_text())["fit"] for run in (plain, cached))
     assert b["train/loss"] == pytest.approx(a["train/loss"], rel=1e-5)  # the first step: the same weights, T_env
     assert b["val/loss"] > 0 and "val/control/ce_true" in b  # and it validates from the cache
+    rolled = tmp_path / "closed_loop"  # its first step trains on its own rollout, not on the cached T_env
+    run_script("train.py", *args, "stage.env_cache=true", "stage.closed_loop_every=2", f"hydra.run.dir={rolled}")
+    c = json.loads((rolled / "metrics.json").read_text())["fit"]
+    assert c["train/loss"] != pytest.approx(a["train/loss"], rel=1e-3) and c["val/loss"] > 0
     train_cache = cache_dir(sumo_tiny_root / "sumo_tiny" / "train", _cfg(data_dir=sumo_tiny_root))
     assert len(list(train_cache.glob("env-*/*.npy"))) == len(CacheDataset(train_cache))
     proc = run_script("train.py", *args, "stage=joint", "stage.env_cache=true", f"hydra.run.dir={tmp_path / 'j'}",

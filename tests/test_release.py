@@ -258,6 +258,11 @@ def test_notes_on_a_run_s_history_survive_snapshots_and_reach_the_card(tiny_chec
     status = snapshot("then v2", "steps 0-4 on maps v1")  # a later snapshot adds its note, none twice
     assert status["notes"] == ["steps 0-4 on maps v1", "then v2"]
     assert status["resume"].endswith(f"ckpt_path={out / 'foundation-last.ckpt'}")
+    twice = subprocess.run([sys.executable, str(ROOT / "scripts" / "snapshot_release_run.py"), str(run), "foundation",
+                            "--resume", "python train.py ckpt_path=x.ckpt", "--out", str(out)],
+                           capture_output=True, text=True, cwd=ROOT)
+    assert twice.returncode == 2 and "without ckpt_path=" in twice.stderr
+    assert json.loads((out / "foundation.json").read_text()) == status  # refused before writing anything
     curve = out / "foundation-metrics.csv"  # the learning curve the snapshots merged, named on the card
     release = [sys.executable, str(ROOT / "scripts" / "make_release.py"), str(run), "foundation", "--reproduce",
                "python train.py experiment=tiny", "--notes-from", str(out / "foundation.json"), "--out",

@@ -14,6 +14,11 @@ onset_advance: 0               # training only: each agent's maneuvers labelled 
                                # their start (over keep lane), as after an injection (0: the labels as they are)
 contrast_weight: 0.0           # training only: weight of the contrast loss near maneuver starts (the logged token
                                # likelier under the agent's meta-action than under keep lane; 0: none)
+closed_loop_every: 0           # training only: every this many steps (from step 0) a closed-loop batch: the model's
+                               # own CAT-K rollout with the logged meta-actions injected, trained on its states with
+                               # recovery targets (arma.training.closed_loop; 0: teacher forcing only)
+closed_loop_top_k: 5           # CAT-K: each rollout step takes the closest to the log of the model's top-k tokens
+closed_loop_lookahead: 5       # frames a candidate token is held to score it (and the recovery target) against the log
 init:
   ckpt: ${foundation_ckpt}
   required: true               # stop at once, printing the command that trains a foundation, if none is found

@@ -188,6 +188,9 @@ class Stage(TypedDict):
     onset_weight: NotRequired[float]
     onset_advance: NotRequired[int]
     contrast_weight: NotRequired[float]
+    closed_loop_every: NotRequired[int]
+    closed_loop_top_k: NotRequired[int]
+    closed_loop_lookahead: NotRequired[int]
 
 
 Instances = dict[str, Target | None]  # callbacks / loggers by name; null drops one

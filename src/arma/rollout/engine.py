@@ -27,6 +27,8 @@ from arma.rollout.sampling import SamplingConfig, draw_uniform, sample_tokens
 from arma.utils.errors import UserError
 
 StepFn = Callable[[Tensor, Tensor], Tensor]  # (state [..., 4], token [...]) -> next state [..., 4]
+# (logits [B*R, N, d_a], states [B*R, N, 4] at the frame, frame) -> tokens [B*R, N]: in place of sampling
+TokenChooser = Callable[[Tensor, Tensor, int], Tensor]
 META_HORIZONS = ("frame", "interval")
 
 
@@ -103,9 +105,11 @@ class RolloutEngine:
     """Runs the foundation (plus optional meta-action modules) closed loop."""
 
     def __init__(self, foundation: FoundationModel, step_fn: StepFn, cfg: RolloutConfig | None = None,
-                 predictor: MetaActionPredictor | None = None, injector: MetaActionInjector | None = None) -> None:
+                 predictor: MetaActionPredictor | None = None, injector: MetaActionInjector | None = None,
+                 choose: TokenChooser | None = None) -> None:
+        """``choose`` picks each step's tokens instead of ``cfg.sampling`` (closed-loop fine-tuning's CAT-K)."""
         self.foundation, self.step_fn, self.cfg = foundation, step_fn, cfg or RolloutConfig()
-        self.predictor, self.injector = predictor, injector
+        self.predictor, self.injector, self.choose = predictor, injector, choose
         frames = self.cfg.current_index + 1 + self.cfg.num_steps
         if frames > foundation.cfg.max_frames:
             raise UserError(f"rollout needs {frames} frames > model.max_frames={foundation.cfg.max_frames}")
@@ -219,10 +223,13 @@ class RolloutEngine:
         buf.meta[:, :, frame] = torch.where(_free(buf, frame), held, buf.meta[:, :, frame])
 
     def _advance(self, buf: RolloutBuffers, frame: int, logits: Tensor, generator: torch.Generator | None) -> Tensor:
-        """Sample tokens of ``frame``, integrate simulated agents into ``frame + 1``. Returns [B*R, N]."""
-        uniform = draw_uniform(tuple(logits.shape[:2]), generator, logits.device)
-        tokens = sample_tokens(logits, self.cfg.sampling, uniform)  # [B*R, N]
+        """Sample (or choose) tokens of ``frame``, integrate simulated agents into ``frame + 1``. Returns [B*R, N]."""
         state = buf.batch.agent_state
+        if self.choose is not None:
+            tokens = self.choose(logits, state[:, :, frame], frame)  # [B*R, N]
+        else:
+            tokens = sample_tokens(logits, self.cfg.sampling, draw_uniform(tuple(logits.shape[:2]), generator,
+                                                                         logits.device))
         nxt = self.step_fn(state[:, :, frame], tokens)  # [B*R, N, 4]
         state[:, :, frame + 1] = torch.where(buf.simulated[..., None], nxt.to(state.dtype), state[:, :, frame + 1])
         return torch.where(buf.simulated, tokens, torch.full_like(tokens, -1))

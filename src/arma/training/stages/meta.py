@@ -26,6 +26,7 @@ from arma.metrics.decision import MANEUVERS
 from arma.models.config import ModelConfigError
 from arma.models.foundation import ENV_MODULES, FoundationModel
 from arma.models.meta_action import MetaActionInjector, MetaActionPredictor, as_keep_lane, interval_injection
+from arma.training.closed_loop import closed_loop_batch
 from arma.training.collate import TrainBatch
 from arma.training.env_cache import build_env_cache, env_digest, env_folder
 from arma.training.metrics import StepOutput, masked_cross_entropy
@@ -118,8 +119,16 @@ class MetaStage(StageBase):
                  action_loss_weight: float = 1.0, scheduler: Callable[..., Any] | None = None,
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "", env_cache: bool = False,
-                 onset_weight: float = 1.0, onset_advance: int = 0, contrast_weight: float = 0.0) -> None:
+                 onset_weight: float = 1.0, onset_advance: int = 0, contrast_weight: float = 0.0,
+                 closed_loop_every: int = 0, closed_loop_top_k: int = 5, closed_loop_lookahead: int = 5) -> None:
         self.env_cache = bool(env_cache)
+        closed_loop = {"closed_loop_every": (closed_loop_every, 0), "closed_loop_top_k": (closed_loop_top_k, 1),
+                       "closed_loop_lookahead": (closed_loop_lookahead, 1)}
+        for key, (value, least) in closed_loop.items():
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise UserError(f"stage.{key}={value!r}: must be a whole number >= {least}")
+        self.closed_loop_every, self.closed_loop_top_k = closed_loop_every, closed_loop_top_k
+        self.closed_loop_lookahead = closed_loop_lookahead
         if not isinstance(contrast_weight, (int, float)) or contrast_weight < 0:
             raise UserError(f"stage.contrast_weight={contrast_weight!r}: must be a number >= 0 (0: no contrast loss)")
         self.contrast_weight = float(contrast_weight)
@@ -180,10 +189,17 @@ class MetaStage(StageBase):
         """(meta logits, their targets): every frame, predictor reading C_<t. -> [B, N, T, d_c], [B, N, T]."""
         return self.predictor(env, history, keys), history
 
+    def rolls_out(self) -> bool:
+        """Whether this training step is a closed-loop one (every ``stage.closed_loop_every``-th, from step 0)."""
+        return self.training and self.closed_loop_every > 0 and self.global_step % self.closed_loop_every == 0
+
     def compute(self, batch: TrainBatch) -> StepOutput:
+        history, injected = self.meta_inputs(batch)
+        if self.rolls_out():
+            batch = closed_loop_batch(self.foundation, self.injector, batch, injected, self.closed_loop_top_k,
+                                      self.closed_loop_lookahead)
         keys = batch.inputs.agent_keys()  # [B, N, T]
         env = self.encode_env(batch)
-        history, injected = self.meta_inputs(batch)
         meta_logits, meta_target = self.predict_meta(env, history, keys, batch)
         token_logits = self.foundation.decode_history(env, self.injector(injected), keys)  # [B, N, T, d_a]
         tokens = token_target(batch)
