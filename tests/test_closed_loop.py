@@ -137,3 +137,16 @@ def test_a_closed_loop_step_trains_on_its_own_rollout(batch: TrainBatch) -> None
         MetaStage(model=TINY, optimizer=lambda params: Adan(params), closed_loop_top_k=0)
     with pytest.raises(ValueError, match=r"stage\.closed_loop_every=True"):
         MetaStage(model=TINY, optimizer=lambda params: Adan(params), closed_loop_every=True)
+
+
+def test_the_rollouts_t_env_is_the_teacher_forced_one_of_its_states(batch: TrainBatch) -> None:
+    """keep_env: the T_env the rollout computed frame by frame equals a whole-window pass over the rolled-out
+    states (so a frozen encoder's closed-loop step needs no second pass); without it the batch has none."""
+    stage = _stage()
+    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, frame_meta_target(batch), 5, 5, keep_env=True)
+    with torch.no_grad():
+        env = stage.foundation.encode_env(rolled.inputs)
+    keys = rolled.inputs.agent_keys()
+    assert rolled.env is not None and rolled.env.shape == env.shape
+    assert torch.allclose(rolled.env[keys], env[keys], atol=1e-4)
+    assert not torch.allclose(env[keys], stage.foundation.encode_env(batch.inputs).detach()[keys], atol=1e-2)

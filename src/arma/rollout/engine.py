@@ -41,11 +41,14 @@ class RolloutConfig:
     current_index: int = 10
     full_recompute: bool = False
     keep_logits: bool = False
+    keep_env: bool = False  # cached mode: return T_env of every frame (what a teacher-forced pass would compute)
     share_history: bool = True  # cached mode: fuse the history frames once per scene, not once per rollout
     meta_horizon: str = "frame"  # "frame": c_t sampled every frame; "interval": once at the current frame, then held
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
     def __post_init__(self) -> None:
+        if self.keep_env and self.full_recompute:
+            raise UserError("rollout.keep_env needs the cached mode (rollout.full_recompute=false)")
         if self.meta_horizon not in META_HORIZONS:
             raise UserError(f"rollout.meta_horizon={self.meta_horizon!r}: must be one of {list(META_HORIZONS)}")
 
@@ -69,6 +72,7 @@ class RolloutResult:
     # [B, R, N, S_m, d_c] predictor logits of every step it ran, when keep_logits (S_m = S at meta_horizon=frame,
     # 1 at interval); None when no agent samples its meta-action
     meta_logits: Tensor | None = None
+    env: Tensor | None = None  # [B, R, N, current + 1 + S, D] T_env of every frame, when keep_env
 
 
 @dataclass
@@ -80,6 +84,7 @@ class _Caches:
     meta: list[KVCache] | None
     reference: list[KVCache] | None = None  # the temporal layers' caches of the keep-lane decode (guidance)
     history_env: Tensor | None = None  # [B*R, N, current + 1, D] T_env of the history frames, until the first step
+    kept_env: list[Tensor] | None = None  # keep_env: T_env of the frames decoded so far, [B*R, N, F, D] each
 
 
 def _free(buf: RolloutBuffers, frame: int) -> Tensor:
@@ -133,7 +138,15 @@ class RolloutEngine:
                 tokens.append(self._advance(buf, frame, step_logits, generator))
                 if cfg.keep_logits:
                     logits.append(step_logits)
-        return self._result(batch.agent_state.shape[0], buf, tokens, logits, meta_logits)
+            env = self._frames_env(buf, caches) if cfg.keep_env else None
+        return self._result(batch.agent_state.shape[0], buf, tokens, logits, meta_logits, env)
+
+    def _frames_env(self, buf: RolloutBuffers, caches: _Caches | None) -> Tensor:
+        """keep_env: T_env of every frame [B*R, N, T, D], the last (generated, never decoded) one encoded now."""
+        assert caches is not None and caches.kept_env is not None
+        last = buf.batch.num_frames - 1
+        caches.kept_env.append(self.foundation.encode_frames(buf.batch, last, last + 1, caches.map_ctx))
+        return torch.cat(caches.kept_env, dim=2)
 
     def _check_sources(self, source: Tensor, forced: Tensor) -> None:
         """Fail early when a meta-action source has no module to serve it."""
@@ -164,7 +177,7 @@ class RolloutEngine:
         reference = self.foundation.new_cache(rows, agents, like) if self._guided() else None
         return _Caches(map_ctx=scene_ctx.repeat_scenes(self.cfg.num_rollouts),
                        history=self.foundation.new_cache(rows, agents, like), meta=meta, history_env=history_env,
-                       reference=reference)
+                       reference=reference, kept_env=[] if self.cfg.keep_env else None)
 
     def _guided(self) -> bool:
         """Whether token logits take meta-action guidance (``sampling.guidance`` > 0 and an injector)."""
@@ -181,6 +194,8 @@ class RolloutEngine:
         else:
             work = buf.batch if caches is not None else buf.batch.head_frames(frame + 1)
             env = self.foundation.encode_frames(work, first, frame + 1, None if caches is None else caches.map_ctx)
+        if caches is not None and caches.kept_env is not None:
+            caches.kept_env.append(env)
         keys = buf.batch.agent_keys()[:, :, first:frame + 1]  # [B*R, N, F]
         if self._uses_predictor(buf) and (self.cfg.meta_horizon == "frame" or frame == self.cfg.current_index):
             meta_logits = self._meta_logits(buf, env, keys, frame, caches, incremental)
@@ -235,7 +250,7 @@ class RolloutEngine:
         return torch.where(buf.simulated, tokens, torch.full_like(tokens, -1))
 
     def _result(self, scenes: int, buf: RolloutBuffers, tokens: list[Tensor], logits: list[Tensor],
-                meta_logits: list[Tensor] | None = None) -> RolloutResult:
+                meta_logits: list[Tensor] | None = None, env: Tensor | None = None) -> RolloutResult:
         """Stack the steps and split B*R into [B, R]."""
         split = (scenes, self.cfg.num_rollouts)
         start = self.cfg.current_index
@@ -245,4 +260,5 @@ class RolloutEngine:
                              tokens=torch.stack(tokens, dim=2).unflatten(0, split),
                              meta_actions=buf.meta[:, :, start:start + self.cfg.num_steps].unflatten(0, split),
                              logits=kept,
-                             meta_logits=torch.stack(meta_logits, dim=2).unflatten(0, split) if meta_logits else None)
+                             meta_logits=torch.stack(meta_logits, dim=2).unflatten(0, split) if meta_logits else None,
+                             env=None if env is None else env.unflatten(0, split))

@@ -91,11 +91,11 @@ class ClosestAmongTopK:
 
 
 def closed_loop_batch(foundation: FoundationModel, injector: MetaActionInjector, batch: TrainBatch, meta: Tensor,
-                      top_k: int, lookahead: int) -> TrainBatch:
+                      top_k: int, lookahead: int, keep_env: bool = False) -> TrainBatch:
     """``batch`` with every simulated agent's frames after the current one replaced by its CAT-K rollout (``meta``
     [B, N, T] injected at every frame) and its tokens from the current frame on by the recovery targets; the
     history frames and tokens, and the agents the rollout does not simulate (their future invalid), as in a
-    rollout. No T_env: the states changed."""
+    rollout. ``keep_env`` (a frozen environment encoder): with the rollout's T_env of the new states, else none."""
     inputs, current = batch.inputs, batch.current_index
     cfg = foundation.cfg
     vocab = ActionVocab(torch.tensor(cfg.acc_bins), torch.tensor(cfg.yaw_bins), persistent=False)
@@ -103,8 +103,8 @@ def closed_loop_batch(foundation: FoundationModel, injector: MetaActionInjector,
                               batch.tokens, inputs.agent_size[..., 0] / 2, top_k, lookahead)
     steps = inputs.num_frames - 1 - current
     engine = RolloutEngine(foundation, ctra_step_fn(vocab, cfg.dt),
-                           RolloutConfig(num_rollouts=1, num_steps=steps, current_index=current), injector=injector,
-                           choose=choose)
+                           RolloutConfig(num_rollouts=1, num_steps=steps, current_index=current, keep_env=keep_env),
+                           injector=injector, choose=choose)
     given = torch.full_like(inputs.agent_type, int(MetaSource.GIVEN))
     result = engine.run(inputs, meta_actions=meta, meta_source=given)
     state, valid = result.states[:, 0].clone(), result.valid[:, 0].clone()  # [B, N, T, 4], [B, N, T]; cloned out
@@ -112,4 +112,5 @@ def closed_loop_batch(foundation: FoundationModel, injector: MetaActionInjector,
     future = torch.arange(inputs.num_frames, device=state.device) >= current  # [T]
     tokens = torch.where(future, torch.where(valid, choose.targets, IGNORE), batch.tokens)
     rolled = dataclasses.replace(inputs, agent_state=state, agent_valid=valid)
-    return dataclasses.replace(batch, inputs=rolled, tokens=tokens, env=None)
+    env = None if result.env is None else result.env[:, 0].clone()  # [B, N, T, D]
+    return dataclasses.replace(batch, inputs=rolled, tokens=tokens, env=env)

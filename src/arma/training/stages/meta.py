@@ -197,7 +197,7 @@ class MetaStage(StageBase):
         history, injected = self.meta_inputs(batch)
         if self.rolls_out():
             batch = closed_loop_batch(self.foundation, self.injector, batch, injected, self.closed_loop_top_k,
-                                      self.closed_loop_lookahead)
+                                      self.closed_loop_lookahead, keep_env=self.env_frozen)
         keys = batch.inputs.agent_keys()  # [B, N, T]
         env = self.encode_env(batch)
         meta_logits, meta_target = self.predict_meta(env, history, keys, batch)
