@@ -61,33 +61,36 @@ def _straight_log(vocab: ActionVocab, agents: int, frames: int) -> tuple[torch.T
 
 
 def test_recovery_targets_steer_back_to_the_log(vocab: ActionVocab) -> None:
-    """On the log the target is the logged token; left of the log it turns right, behind it it speeds up; the
-    choice takes the closest of the model's top k."""
-    goal, tokens = _straight_log(vocab, 3, 12)
+    """On the log the target is the logged token; left of the log it turns right, behind it it speeds up, both
+    gently (a correction held for 2 s); the choice takes the model's top-k token nearest the recovery control."""
+    goal, tokens = _straight_log(vocab, 3, 30)
     choose = ClosestAmongTopK(vocab, DT, goal, torch.ones(goal.shape[:3], dtype=bool), tokens,
-                              torch.full((1, 3), 2.0), top_k=2, lookahead=5)
+                              torch.full((1, 3), 2.0), top_k=2, lookahead=20)
     state = goal[:, :, 0].clone()  # [1, 3, 4]
-    state[0, 1, 1] += 2.0  # 2 m left of the log
+    state[0, 1, 1] += 0.5  # half a metre left of the log
     state[0, 2, 0] -= 3.0  # 3 m behind it
-    error, known = choose.errors(state, 0)
-    target = choose.recovery(error, 0)[0]
-    acc, yaw = vocab.decode(target)
-    assert known.all() and int(target[0]) == vocab.zero_token
-    assert float(yaw[1]) < 0 and float(acc[2]) > 0 and float(yaw[2]) == float(vocab.yaw_bins.abs().min())
-    far = int(error[0, 1].argmax())  # the model prefers the worst token, then the recovery target
+    control, known = choose.recovery(state, 0)
+    assert known.all() and torch.allclose(control[0, 0], torch.zeros(2), atol=1e-4)
+    assert -0.2 < float(control[0, 1, 1]) < 0 and abs(float(control[0, 1, 0])) < 0.1  # turn right, softly
+    assert 0 < float(control[0, 2, 0]) < 2.0 and abs(float(control[0, 2, 1])) < 1e-3  # speed up, straight on
+    target = vocab.encode_controls(control)[0]  # [3]
+    far = int(vocab.encode(torch.tensor(-4.0), torch.tensor(1.5)))  # the model prefers a hard left, then the target
     logits = torch.zeros(1, 3, vocab.size)
     logits[0, 1, far], logits[0, 1, int(target[1])] = 10.0, 5.0
     assert int(choose(logits, state, 0)[0, 1]) == int(target[1])
+    assert torch.equal(choose.targets[0, :, 0], target)  # recorded for the frame
+    assert int(target[0]) == vocab.zero_token
     choose.top_k = 1
     assert int(choose(logits, state, 0)[0, 1]) == far
-    assert torch.equal(choose.targets[0, :, 0], target)  # recorded for the frame, whatever the choice
+    choose(logits, state, 15)  # 15 + 20 > the last frame: the lookahead no longer fits, no target
+    assert (choose.targets[0, :, 15] == -1).all()
 
 
 def test_with_every_token_a_candidate_the_rollout_replays_the_log(batch: TrainBatch) -> None:
-    """top_k = d_a: the closest token is the logged one at every step, so the rollout is the log (token-
-    reconstructed states) and the recovery targets are the logged tokens; the history is untouched."""
+    """top_k = d_a: on the log the recovery control is the logged one, so every step takes the logged token and
+    the rollout is the log (token-reconstructed states), its targets the logged tokens; the history is untouched."""
     stage = _stage()
-    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, frame_meta_target(batch), 825, 5)
+    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, frame_meta_target(batch), 825, 20)
     now = batch.current_index
     both = rolled.inputs.agent_valid & batch.inputs.agent_valid  # [B, N, T]
     gap = (rolled.inputs.agent_state[..., :2] - batch.inputs.agent_state[..., :2]).norm(dim=-1)
@@ -104,7 +107,7 @@ def test_with_one_candidate_the_rollout_is_the_models_greedy_one(batch: TrainBat
     future frames and no targets there; targets name only valid frames."""
     stage = _stage()
     meta = frame_meta_target(batch)
-    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, meta, 1, 5)
+    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, meta, 1, 20)
     now, frames = batch.current_index, batch.inputs.num_frames
     engine = RolloutEngine(stage.foundation, ctra_step_fn(vocab, DT),
                            RolloutConfig(num_rollouts=1, num_steps=frames - 1 - now, current_index=now,
@@ -143,7 +146,8 @@ def test_the_rollouts_t_env_is_the_teacher_forced_one_of_its_states(batch: Train
     """keep_env: the T_env the rollout computed frame by frame equals a whole-window pass over the rolled-out
     states (so a frozen encoder's closed-loop step needs no second pass); without it the batch has none."""
     stage = _stage()
-    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, frame_meta_target(batch), 5, 5, keep_env=True)
+    rolled = closed_loop_batch(stage.foundation, stage.injector, batch, frame_meta_target(batch), 5, 20,
+                               keep_env=True)
     with torch.no_grad():
         env = stage.foundation.encode_env(rolled.inputs)
     keys = rolled.inputs.agent_keys()

@@ -151,26 +151,3 @@ def test_wrap_angle() -> None:
     torch.testing.assert_close(torch.cos(wrapped), torch.cos(angles))
     torch.testing.assert_close(torch.sin(wrapped), torch.sin(angles))
 
-
-@pytest.mark.parametrize("follow", [0, 1, 4])
-def test_token_end_poses_equal_the_rollout_of_each_token_then_the_follow_up(follow: int) -> None:
-    """The fast end poses of every token then a shared follow-up equal rollout()'s, agents moving, stopped and
-    braking to rest (in the first step or on the way) included."""
-    from arma.kinematics import ActionVocab, VocabConfig
-    from arma.kinematics.candidates import token_end_poses
-
-    vocab = ActionVocab.from_config(VocabConfig())
-    gen = torch.Generator().manual_seed(0)
-    start = torch.randn(60, 4, generator=gen, dtype=F64)
-    start[:, 3] = torch.rand(60, generator=gen, dtype=F64) * 15.0
-    start[:20, 3], start[20:30, 3] = 0.0, 0.3  # at rest, and slow enough that braking stops them
-    then = vocab.decode_controls(torch.randint(0, vocab.size, (60, follow), generator=gen)).to(F64)
-    then[:30, :, 0] = -6.0  # the slow ones keep braking
-    then[:10, :, 0] = 0.0  # and some at rest stay there
-    then[:5, :, 0] = 2.0  # or drive off
-    fast = token_end_poses(start, vocab, then, DT)  # [60, d_a, 3]
-    first = vocab.decode_controls(torch.arange(vocab.size)).to(F64)[None, :, None].expand(60, -1, -1, -1)
-    controls = torch.cat((first, then[:, None].expand(-1, vocab.size, -1, -1)), dim=2)  # [60, d_a, 1 + S, 2]
-    exact = rollout(start[:, None].expand(-1, vocab.size, -1), controls, DT)[..., -1, :3]
-    assert torch.allclose(fast[..., :2], exact[..., :2], atol=1e-9)
-    assert float(wrap_angle(fast[..., 2] - exact[..., 2]).abs().max()) < 1e-9

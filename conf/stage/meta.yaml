@@ -17,8 +17,8 @@ contrast_weight: 0.0           # training only: weight of the contrast loss near
 closed_loop_every: 0           # training only: every this many steps (from step 0) a closed-loop batch: the model's
                                # own CAT-K rollout with the logged meta-actions injected, trained on its states with
                                # recovery targets (arma.training.closed_loop; 0: teacher forcing only)
-closed_loop_top_k: 5           # CAT-K: each rollout step takes the closest to the log of the model's top-k tokens
-closed_loop_lookahead: 5       # frames a candidate token is held to score it (and the recovery target) against the log
+closed_loop_top_k: 5           # CAT-K: each rollout step takes the model's top-k token nearest the recovery control
+closed_loop_lookahead: 20      # frames the recovery's correction is held over to reach the log again (2 s)
 init:
   ckpt: ${foundation_ckpt}
   required: true               # stop at once, printing the command that trains a foundation, if none is found

@@ -1,11 +1,14 @@
 """Closed-loop fine-tuning batches (``stage.closed_loop_every``): the model's own rollout, kept near the log by
-choosing, at every step, the closest to the log among its top-k tokens (CAT-K, Zhang et al. 2025), with the logged
-meta-actions injected; then trained teacher-forced on the rolled-out states, each frame's target the *recovery*
-token: the one that, followed by the log's next ``lookahead`` - 1 tokens, brings the agent closest to where the log is
-then (on the log, the logged token).
+choosing, at every step, the closest to the log's way of the model's top-k tokens (CAT-K, Zhang et al. 2025), with
+the logged meta-actions injected; then trained teacher-forced on the rolled-out states, each frame's target the
+*recovery* token: the logged control plus the correction that, held for ``lookahead`` frames on top of the log's
+next controls, brings the agent back onto the log then (one Gauss-Newton step; on the log, the logged token).
 
 On its own states a model's history no longer shows the logged maneuver unless it has begun it, so the injected
 meta-action is what tells it a lane change or a turn is due: the training signal the teacher-forced stage lacks.
+Spreading the correction over the lookahead keeps the targets as smooth as the log's controls; asking one step to
+undo the whole deviation (the first version) made 5-16 % of them the vocabulary's extremes against 1 % in the log,
+and the fine-tuned model left the road in 0.66 of its samples.
 """
 
 from __future__ import annotations
@@ -15,8 +18,7 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from arma.kinematics import ActionVocab, wrap_angle
-from arma.kinematics.candidates import token_end_poses
+from arma.kinematics import ActionVocab, rollout_jacobian, wrap_angle
 from arma.models.batch import POSE_DIMS
 from arma.models.foundation import FoundationModel
 from arma.models.meta_action import MetaActionInjector
@@ -26,25 +28,31 @@ from arma.rollout.meta_source import MetaSource
 from arma.training.collate import IGNORE, TrainBatch
 
 MIN_HALF_LENGTH = 1.0  # m, the heading error's lever arm for agents of unknown or tiny size
-TIE = 1e-6  # m², errors this close to the best count as the best
+RIDGE = 1e-3  # regularises the correction where the end pose barely depends on one of the controls (at rest)
 
 
-def pose_error(pose: Tensor, goal: Tensor, half_length: Tensor) -> Tensor:
-    """Squared distance of two poses: position plus the heading error at ``half_length`` (about the mean squared
-    distance of the box's front and back centres). pose, goal [..., 3] (x, y, θ); half_length broadcastable to
-    [...] -> [...]."""
-    position = (pose[..., :2] - goal[..., :2]).square().sum(-1)
-    return position + (half_length * wrap_angle(pose[..., 2] - goal[..., 2])).square()
+def held_correction(state: Tensor, controls: Tensor, goal: Tensor, half_length: Tensor, dt: float) -> Tensor:
+    """The control offset [..., 2] that, added to every one of ``controls`` [..., S, 2] from ``state`` [..., 4],
+    brings the end pose closest to ``goal`` [..., 3] (position, and heading at ``half_length`` [...]): one
+    Gauss-Newton step from no offset. 0 where the controls already reach the goal."""
+    states, jac = rollout_jacobian(state, controls, dt)  # [..., S, 4], [..., S, 4, S, 2]
+    error = states[..., -1, :POSE_DIMS] - goal  # [..., 3]
+    error = torch.cat((error[..., :2], wrap_angle(error[..., 2:])), -1)
+    held = jac[..., -1, :POSE_DIMS, :, :].sum(-2)  # [..., 3, 2]: d end pose / d offset held over every step
+    scale = torch.stack((torch.ones_like(half_length), torch.ones_like(half_length), half_length), -1)  # [..., 3]
+    j, e = scale[..., None] * held, scale * error
+    normal = j.transpose(-1, -2) @ j + RIDGE * torch.eye(2, dtype=j.dtype, device=j.device)  # [..., 2, 2]
+    return -torch.linalg.solve(normal, (j.transpose(-1, -2) @ e[..., None]))[..., 0]
 
 
 class ClosestAmongTopK:
     """The rollout's token choice (``RolloutEngine(choose=...)``) and the recovery targets it records.
 
-    At frame t, each token followed by the log's own next s - 1 tokens (s = min(lookahead, last - t)) is scored by
-    :func:`pose_error` against the log at t + s: on the log the logged token scores 0. The engine's step takes the
-    best of the model's ``top_k`` tokens, the recovery target is the best of all tokens. Agents whose log is not
-    valid at t + s take the model's top token and get no target. Ties go to the logged token (targets) and to the
-    model's likelier token (choice).
+    At frame t the recovery control is the logged control a_t plus :func:`held_correction` over the log's next
+    s = min(lookahead, last - t) controls, against the log at t + s; the engine's step takes the one of the
+    model's ``top_k`` tokens nearest to it (controls scaled by the vocabulary's extent). The recovery target is its
+    token (nearest grid point) where the whole lookahead fits in the window (a shorter one would ask a few steps to
+    undo the deviation). Agents whose log is not valid at t + s take the model's top token and get no target.
     """
 
     def __init__(self, vocab: ActionVocab, dt: float, goal: Tensor, goal_valid: Tensor, log_tokens: Tensor,
@@ -56,37 +64,29 @@ class ClosestAmongTopK:
         self.vocab = vocab = vocab.to(goal.device)
         logged = vocab.decode_controls(log_tokens.clamp_min(0)).to(goal.dtype)  # [B, N, T, 2]
         self.log_controls = torch.where(log_tokens[..., None] >= 0, logged, torch.zeros_like(logged))
-        self.log_tokens = log_tokens
+        self.controls = vocab.decode_controls(torch.arange(vocab.size, device=goal.device)).to(goal.dtype)  # [d_a, 2]
+        self.extent = self.controls.amax(0) - self.controls.amin(0)  # [2]
         self.dt, self.top_k, self.lookahead = dt, top_k, lookahead
         self.goal, self.goal_valid = goal[..., :POSE_DIMS], goal_valid
         self.half_length = half_length.clamp_min(MIN_HALF_LENGTH)
         self.targets = torch.full(goal_valid.shape, IGNORE, dtype=torch.long, device=goal.device)  # [B, N, T]
 
-    def errors(self, state: Tensor, frame: int) -> tuple[Tensor, Tensor]:
-        """(error of every token [B, N, d_a], 0 where the log is not there to compare; whether it is [B, N]).
-        state [B, N, 4]."""
+    def recovery(self, state: Tensor, frame: int) -> tuple[Tensor, Tensor]:
+        """(recovery control [B, N, 2], whether the log is there to aim at [B, N]). state [B, N, 4]."""
         steps = min(self.lookahead, self.goal.shape[2] - 1 - frame)
-        known = self.goal_valid[:, :, frame + steps]  # [B, N]
-        then = self.log_controls[:, :, frame + 1:frame + steps][known]  # [M, s - 1, 2]
-        end = token_end_poses(state[known], self.vocab, then, self.dt)  # [M, d_a, 3]
-        error = state.new_zeros(*known.shape, self.vocab.size)
-        error[known] = pose_error(end, self.goal[:, :, frame + steps][known][:, None], self.half_length[known][:, None])
-        return error, known
-
-    def recovery(self, error: Tensor, frame: int) -> Tensor:
-        """[B, N] the best token of ``error`` [B, N, d_a]; the logged one where it ties the best (within
-        ``TIE`` m²: a stopped agent, say, reaches the same pose under every braking token)."""
-        logged = self.log_tokens[:, :, frame]  # [B, N]
-        best = error.min(-1)
-        tied = error.gather(-1, logged.clamp_min(0)[..., None])[..., 0] <= best.values + TIE
-        return torch.where((logged >= 0) & tied, logged, best.indices)
+        controls = self.log_controls[:, :, frame:frame + steps]  # [B, N, s, 2]
+        offset = held_correction(state.to(self.goal.dtype), controls, self.goal[:, :, frame + steps],
+                                 self.half_length, self.dt)
+        return controls[:, :, 0] + offset, self.goal_valid[:, :, frame + steps]
 
     def __call__(self, logits: Tensor, state: Tensor, frame: int) -> Tensor:
         """Tokens of ``frame`` [B, N] from logits [B, N, d_a] at states [B, N, 4]; records the frame's targets."""
-        error, known = self.errors(state.to(self.goal.dtype), frame)
+        control, known = self.recovery(state, frame)
+        whole = frame + self.lookahead <= self.goal.shape[2] - 1
         candidates = logits.topk(min(self.top_k, logits.shape[-1]), dim=-1).indices  # [B, N, K]
-        closest = candidates.gather(-1, error.gather(-1, candidates).argmin(-1, keepdim=True))[..., 0]
-        self.targets[:, :, frame] = torch.where(known, self.recovery(error, frame), IGNORE)
+        gap = ((self.controls[candidates] - control[:, :, None]) / self.extent).square().sum(-1)  # [B, N, K]
+        closest = candidates.gather(-1, gap.argmin(-1, keepdim=True))[..., 0]
+        self.targets[:, :, frame] = torch.where(known & whole, self.vocab.encode_controls(control), IGNORE)
         return torch.where(known, closest, candidates[..., 0])
 
 

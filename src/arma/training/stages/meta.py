@@ -120,7 +120,7 @@ class MetaStage(StageBase):
                  scheduler_interval: str = "step", init: Mapping[str, Any] | None = None,
                  freeze: Sequence[str] = (), name: str = "", env_cache: bool = False,
                  onset_weight: float = 1.0, onset_advance: int = 0, contrast_weight: float = 0.0,
-                 closed_loop_every: int = 0, closed_loop_top_k: int = 5, closed_loop_lookahead: int = 5) -> None:
+                 closed_loop_every: int = 0, closed_loop_top_k: int = 5, closed_loop_lookahead: int = 20) -> None:
         self.env_cache = bool(env_cache)
         closed_loop = {"closed_loop_every": (closed_loop_every, 0), "closed_loop_top_k": (closed_loop_top_k, 1),
                        "closed_loop_lookahead": (closed_loop_lookahead, 1)}
