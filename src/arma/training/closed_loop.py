@@ -6,9 +6,8 @@ next controls, brings the agent back onto the log then (one Gauss-Newton step; o
 
 On its own states a model's history no longer shows the logged maneuver unless it has begun it, so the injected
 meta-action is what tells it a lane change or a turn is due: the training signal the teacher-forced stage lacks.
-Spreading the correction over the lookahead keeps the targets as smooth as the log's controls; asking one step to
-undo the whole deviation (the first version) made 5-16 % of them the vocabulary's extremes against 1 % in the log,
-and the fine-tuned model left the road in 0.66 of its samples.
+Spreading the correction over the lookahead keeps the targets about as smooth as the log's controls: a target that
+undoes the whole deviation in one step is the vocabulary's extreme far more often than the log's tokens are.
 """
 
 from __future__ import annotations

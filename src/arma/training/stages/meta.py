@@ -122,9 +122,9 @@ class MetaStage(StageBase):
                  onset_weight: float = 1.0, onset_advance: int = 0, contrast_weight: float = 0.0,
                  closed_loop_every: int = 0, closed_loop_top_k: int = 5, closed_loop_lookahead: int = 20) -> None:
         self.env_cache = bool(env_cache)
-        closed_loop = {"closed_loop_every": (closed_loop_every, 0), "closed_loop_top_k": (closed_loop_top_k, 1),
-                       "closed_loop_lookahead": (closed_loop_lookahead, 1)}
-        for key, (value, least) in closed_loop.items():
+        whole = {"onset_advance": (onset_advance, 0), "closed_loop_every": (closed_loop_every, 0),
+                 "closed_loop_top_k": (closed_loop_top_k, 1), "closed_loop_lookahead": (closed_loop_lookahead, 1)}
+        for key, (value, least) in whole.items():
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise UserError(f"stage.{key}={value!r}: must be a whole number >= {least}")
         self.closed_loop_every, self.closed_loop_top_k = closed_loop_every, closed_loop_top_k
@@ -132,8 +132,6 @@ class MetaStage(StageBase):
         if not isinstance(contrast_weight, (int, float)) or contrast_weight < 0:
             raise UserError(f"stage.contrast_weight={contrast_weight!r}: must be a number >= 0 (0: no contrast loss)")
         self.contrast_weight = float(contrast_weight)
-        if isinstance(onset_advance, bool) or not isinstance(onset_advance, int) or onset_advance < 0:
-            raise UserError(f"stage.onset_advance={onset_advance!r}: must be a whole number of frames >= 0")
         self.onset_advance = onset_advance
         if not isinstance(action_loss_weight, (int, float)) or action_loss_weight < 0:
             raise UserError(f"stage.action_loss_weight={action_loss_weight!r}: must be a number >= 0 (λ)")
